@@ -1,0 +1,1 @@
+//! awmvs-io: file formats and scene layouts.

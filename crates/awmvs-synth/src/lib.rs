@@ -1,0 +1,1 @@
+//! awmvs-synth: procedural scenes.
