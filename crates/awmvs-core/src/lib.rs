@@ -9,6 +9,7 @@ pub mod camera;
 pub mod error;
 pub mod grid;
 pub mod hypotheses;
+pub mod view_selection;
 
 pub use camera::{Camera, plane_homography};
 pub use error::GeometryError;

@@ -1,0 +1,1 @@
+//! View selection: the colmap2mvsnet pair score.
