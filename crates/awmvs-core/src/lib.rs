@@ -6,6 +6,7 @@
 //! Geometry is computed in `f64`; rasters are stored in `f32`/`u8`.
 
 pub mod camera;
+pub mod colormap;
 pub mod error;
 pub mod grid;
 pub mod hypotheses;
