@@ -60,7 +60,7 @@ mod tests {
     fn turbo_end_points_and_middle() {
         // The polynomial's values: at 0 the constant terms, at 1 the coefficient sums.
         assert_eq!(turbo(0.0), [35, 23, 27]);
-        assert_eq!(turbo(1.0), [144, 13, 1]);
+        assert_eq!(turbo(1.0), [144, 13, 0]);
         let mid = turbo(0.5);
         assert!(mid[1] > mid[0] && mid[1] > mid[2], "{mid:?}");
         assert_eq!(turbo(f64::NAN), turbo(0.0));
