@@ -195,7 +195,10 @@ mod tests {
         let ids: Vec<usize> = full[0].iter().map(|&(j, _)| j).collect();
         assert_eq!(ids, vec![1, 2, 3]);
         // Symmetric scores.
-        assert_eq!(full[2].iter().find(|e| e.0 == 0).map(|e| e.1), Some(full[0][1].1));
+        assert_eq!(
+            full[2].iter().find(|e| e.0 == 0).map(|e| e.1),
+            Some(full[0][1].1)
+        );
     }
 
     #[test]
