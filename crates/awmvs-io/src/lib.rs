@@ -1,1 +1,18 @@
 //! awmvs-io: file formats and scene layouts.
+//!
+//! Parsers work on in-memory text/bytes and return [`ParseError`] (line numbers for text), so
+//! they can be fuzzed; the `read_*` functions attach the file path ([`IoError`]). Writers go
+//! through [`write_atomic`], so a crash never leaves a truncated file under its final name.
+//! No function panics on bad input.
+
+pub mod atomic;
+pub mod cam;
+pub mod error;
+pub mod pair;
+pub mod pfm;
+
+pub use atomic::write_atomic;
+pub use cam::{CamFormat, DepthLine, MvsCam, format_cam, parse_cam, read_cam, write_cam};
+pub use error::{IoError, ParseError};
+pub use pair::{PairEntry, PairList, format_pair, parse_pair, read_pair, write_pair};
+pub use pfm::{PfmImage, encode_pfm, parse_pfm, pfm_dims, read_depth_pfm, read_pfm, write_pfm};
