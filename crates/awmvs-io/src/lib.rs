@@ -16,3 +16,5 @@ pub use cam::{CamFormat, DepthLine, MvsCam, format_cam, parse_cam, read_cam, wri
 pub use error::{IoError, ParseError};
 pub use pair::{PairEntry, PairList, format_pair, parse_pair, read_pair, write_pair};
 pub use pfm::{PfmImage, encode_pfm, parse_pfm, pfm_dims, read_depth_pfm, read_pfm, write_pfm};
+pub mod ply;
+pub use ply::{PlyFormat, PointCloud, encode_ply, parse_ply, read_ply, write_ply};
