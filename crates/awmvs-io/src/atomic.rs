@@ -16,9 +16,9 @@ pub fn write_atomic(
     path: &Path,
     f: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<(), IoError> {
-    let file_name = path
-        .file_name()
-        .ok_or_else(|| IoError::invalid(path, "expected a file path, found a directory-like path"))?;
+    let file_name = path.file_name().ok_or_else(|| {
+        IoError::invalid(path, "expected a file path, found a directory-like path")
+    })?;
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),

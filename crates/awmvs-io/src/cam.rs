@@ -104,13 +104,19 @@ pub(crate) fn text_lines(text: &str) -> Vec<(usize, &str)> {
 
 /// Parses a number, refusing NaN and infinities (they poison every later computation).
 pub(crate) fn parse_f64(token: &str, line: usize, what: &str) -> Result<f64, ParseError> {
-    let v: f64 = token
-        .parse()
-        .map_err(|_| ParseError::at(line, format!("expected a number ({what}), found '{}'", shorten(token))))?;
+    let v: f64 = token.parse().map_err(|_| {
+        ParseError::at(
+            line,
+            format!("expected a number ({what}), found '{}'", shorten(token)),
+        )
+    })?;
     if !v.is_finite() {
         return Err(ParseError::at(
             line,
-            format!("expected a finite number ({what}), found '{}'", shorten(token)),
+            format!(
+                "expected a finite number ({what}), found '{}'",
+                shorten(token)
+            ),
         ));
     }
     Ok(v)
@@ -143,7 +149,11 @@ fn numbers<const N: usize>(line: usize, text: &str, what: &str) -> Result<[f64; 
     Ok(out)
 }
 
-fn get_line<'a>(lines: &[(usize, &'a str)], line: usize, expected: &str) -> Result<&'a str, ParseError> {
+fn get_line<'a>(
+    lines: &[(usize, &'a str)],
+    line: usize,
+    expected: &str,
+) -> Result<&'a str, ParseError> {
     lines
         .get(line - 1)
         .map(|&(_, l)| l)
@@ -169,7 +179,10 @@ fn expect_blank(lines: &[(usize, &str)], line: usize, before: &str) -> Result<()
     } else {
         Err(ParseError::at(
             line,
-            format!("expected a blank line before {before}, found '{}'", shorten(l.trim())),
+            format!(
+                "expected a blank line before {before}, found '{}'",
+                shorten(l.trim())
+            ),
         ))
     }
 }
@@ -185,7 +198,10 @@ fn parse_count(token: &str, line: usize) -> Result<usize, ParseError> {
     } else {
         Err(ParseError::at(
             line,
-            format!("expected DEPTH_NUM to be a non-negative integer, found '{}'", shorten(token)),
+            format!(
+                "expected DEPTH_NUM to be a non-negative integer, found '{}'",
+                shorten(token)
+            ),
         ))
     }
 }
@@ -212,7 +228,9 @@ fn parse_depth_line(text: &str, format: CamFormat) -> Result<DepthLine, ParseErr
         }),
         (n, CamFormat::Mvsnet) => Err(ParseError::at(
             line,
-            format!("expected 2 or 4 numbers (DEPTH_MIN DEPTH_INTERVAL [DEPTH_NUM DEPTH_MAX]), found {n}"),
+            format!(
+                "expected 2 or 4 numbers (DEPTH_MIN DEPTH_INTERVAL [DEPTH_NUM DEPTH_MAX]), found {n}"
+            ),
         )),
         (n, CamFormat::PatchmatchMinMax) => Err(ParseError::at(
             line,
@@ -245,7 +263,10 @@ pub fn parse_cam(text: &str, format: CamFormat) -> Result<MvsCam, ParseError> {
     expect_blank(&lines, 11, "the depth line")?;
     let l = get_line(&lines, DEPTH_LINE, "the depth line (DEPTH_MIN ...)")?;
     let depth = parse_depth_line(l, format)?;
-    if let Some(&(line, extra)) = lines[DEPTH_LINE..].iter().find(|(_, l)| !l.trim().is_empty()) {
+    if let Some(&(line, extra)) = lines[DEPTH_LINE..]
+        .iter()
+        .find(|(_, l)| !l.trim().is_empty())
+    {
         return Err(ParseError::at(
             line,
             format!(
@@ -347,14 +368,26 @@ mod tests {
     #[test]
     fn parses_a_dtu_camera() {
         let cam = parse_cam(GOOD, CamFormat::Mvsnet).unwrap();
-        assert_eq!(cam.depth, DepthLine::MinInterval { min: 425.0, interval: 2.5 });
+        assert_eq!(
+            cam.depth,
+            DepthLine::MinInterval {
+                min: 425.0,
+                interval: 2.5
+            }
+        );
         let r = cam.depth.range(192).unwrap();
         assert_eq!((r.min(), r.max()), (425.0, 425.0 + 2.5 * 191.0));
         assert_eq!(cam.camera.k_rows()[0], [361.54125, 0.0, 82.900625]);
         assert_eq!(cam.camera.extrinsic_rows()[2][3], 22.5401);
         // The same line read as PatchmatchNet min/max.
         let pm = parse_cam(GOOD, CamFormat::PatchmatchMinMax).unwrap();
-        assert_eq!(pm.depth, DepthLine::MinMax { min: 425.0, max: 2.5 });
+        assert_eq!(
+            pm.depth,
+            DepthLine::MinMax {
+                min: 425.0,
+                max: 2.5
+            }
+        );
         assert!(pm.depth.range(192).is_err());
     }
 
@@ -371,7 +404,12 @@ mod tests {
         let cam = parse_cam(&t, CamFormat::Mvsnet).unwrap();
         assert_eq!(
             cam.depth,
-            DepthLine::Full { min: 425.0, interval: 2.5, num: 192, max: 902.5 }
+            DepthLine::Full {
+                min: 425.0,
+                interval: 2.5,
+                num: 192,
+                max: 902.5
+            }
         );
         assert_eq!(cam.depth.range(7).unwrap().max(), 902.5);
         let t = replace_line(GOOD, 12, "425 2.5 19.5 902.5");
@@ -431,7 +469,8 @@ mod tests {
         std::fs::create_dir_all(p.parent().unwrap()).unwrap();
         std::fs::write(&p, text).unwrap();
         let e = read_cam(&p, CamFormat::Mvsnet).unwrap_err();
-        e.to_string().replace(&format!("{}/", dir.path().display()), "")
+        e.to_string()
+            .replace(&format!("{}/", dir.path().display()), "")
     }
 
     #[test]
@@ -439,7 +478,11 @@ mod tests {
         let cases: [(&str, usize, &str); 6] = [
             ("", 1, "'extrinsic'"),
             (&GOOD[..GOOD.find("intrinsic").unwrap()], 7, "end of file"),
-            (&replace_line(GOOD, 3, "1 2 3"), 3, "expected 4 numbers (extrinsic row 2 of 4), found 3"),
+            (
+                &replace_line(GOOD, 3, "1 2 3"),
+                3,
+                "expected 4 numbers (extrinsic row 2 of 4), found 3",
+            ),
             (&replace_line(GOOD, 6, "x"), 6, "blank line"),
             (&replace_line(GOOD, 10, "0 0 one"), 10, "found 'one'"),
             (&(GOOD.to_string() + "\n17 4\n"), 14, "nothing after"),
@@ -454,7 +497,12 @@ mod tests {
     fn bits(d: &DepthLine) -> Vec<u64> {
         match *d {
             DepthLine::MinInterval { min, interval } => vec![min.to_bits(), interval.to_bits()],
-            DepthLine::Full { min, interval, num, max } => {
+            DepthLine::Full {
+                min,
+                interval,
+                num,
+                max,
+            } => {
                 vec![min.to_bits(), interval.to_bits(), num as u64, max.to_bits()]
             }
             DepthLine::MinMax { min, max } => vec![min.to_bits(), max.to_bits()],
@@ -472,16 +520,34 @@ mod tests {
         (
             (-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0, 0.1f64..1.0),
             (any_f64(), any_f64(), any_f64()),
-            (10.0f64..1e6, 10.0f64..1e6, -1e4f64..1e4, -1e4f64..1e4, -1.0f64..1.0),
+            (
+                10.0f64..1e6,
+                10.0f64..1e6,
+                -1e4f64..1e4,
+                -1e4f64..1e4,
+                -1.0f64..1.0,
+            ),
         )
             .prop_map(|((x, y, z, w), (tx, ty, tz), (fx, fy, cx, cy, skew))| {
                 let n = (x * x + y * y + z * z + w * w).sqrt();
                 let (x, y, z, w) = (x / n, y / n, z / n, w / n);
                 // Unit quaternion to rotation matrix.
                 let r = mat3_from_rows([
-                    [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
-                    [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
-                    [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+                    [
+                        1.0 - 2.0 * (y * y + z * z),
+                        2.0 * (x * y - z * w),
+                        2.0 * (x * z + y * w),
+                    ],
+                    [
+                        2.0 * (x * y + z * w),
+                        1.0 - 2.0 * (x * x + z * z),
+                        2.0 * (y * z - x * w),
+                    ],
+                    [
+                        2.0 * (x * z - y * w),
+                        2.0 * (y * z + x * w),
+                        1.0 - 2.0 * (x * x + y * y),
+                    ],
                 ]);
                 let k = mat3_from_rows([[fx, skew, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]);
                 Camera::new(k, r, DVec3::new(tx, ty, tz)).unwrap()
@@ -489,11 +555,18 @@ mod tests {
     }
 
     fn depth_line(format: CamFormat) -> BoxedStrategy<DepthLine> {
-        let full = (any_f64(), any_f64(), 0usize..100_000, any_f64())
-            .prop_map(|(min, interval, num, max)| DepthLine::Full { min, interval, num, max });
+        let full = (any_f64(), any_f64(), 0usize..100_000, any_f64()).prop_map(
+            |(min, interval, num, max)| DepthLine::Full {
+                min,
+                interval,
+                num,
+                max,
+            },
+        );
         match format {
             CamFormat::Mvsnet => prop_oneof![
-                (any_f64(), any_f64()).prop_map(|(min, interval)| DepthLine::MinInterval { min, interval }),
+                (any_f64(), any_f64())
+                    .prop_map(|(min, interval)| DepthLine::MinInterval { min, interval }),
                 full,
             ]
             .boxed(),
@@ -507,9 +580,15 @@ mod tests {
 
     fn check_round_trip(cam: MvsCam, format: CamFormat) -> Result<(), TestCaseError> {
         let text = format_cam(&cam);
-        let back = parse_cam(&text, format).map_err(|e| TestCaseError::fail(format!("{e}\n{text}")))?;
+        let back =
+            parse_cam(&text, format).map_err(|e| TestCaseError::fail(format!("{e}\n{text}")))?;
         let flat = |c: &Camera| {
-            let mut v: Vec<u64> = c.extrinsic_rows().as_flattened().iter().map(|x| x.to_bits()).collect();
+            let mut v: Vec<u64> = c
+                .extrinsic_rows()
+                .as_flattened()
+                .iter()
+                .map(|x| x.to_bits())
+                .collect();
             v.extend(c.k_rows().as_flattened().iter().map(|x| x.to_bits()));
             v
         };
@@ -548,7 +627,10 @@ mod tests {
     #[test]
     fn cam_format_from_str() {
         assert_eq!("mvsnet".parse::<CamFormat>().unwrap(), CamFormat::Mvsnet);
-        assert_eq!("PatchMatch".parse::<CamFormat>().unwrap(), CamFormat::PatchmatchMinMax);
+        assert_eq!(
+            "PatchMatch".parse::<CamFormat>().unwrap(),
+            CamFormat::PatchmatchMinMax
+        );
         assert!("colmap".parse::<CamFormat>().is_err());
     }
 }

@@ -138,7 +138,10 @@ pub(crate) fn read_text(path: &Path) -> Result<String, IoError> {
     let bytes = read_bytes(path)?;
     String::from_utf8(bytes).map_err(|e| {
         let valid = e.utf8_error().valid_up_to();
-        let line = 1 + e.as_bytes()[..valid].iter().filter(|&&b| b == b'\n').count();
+        let line = 1 + e.as_bytes()[..valid]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count();
         IoError::Text {
             path: path.to_path_buf(),
             line,

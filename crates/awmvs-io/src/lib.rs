@@ -18,3 +18,12 @@ pub use pair::{PairEntry, PairList, format_pair, parse_pair, read_pair, write_pa
 pub use pfm::{PfmImage, encode_pfm, parse_pfm, pfm_dims, read_depth_pfm, read_pfm, write_pfm};
 pub mod ply;
 pub use ply::{PlyFormat, PointCloud, encode_ply, parse_ply, read_ply, write_ply};
+pub mod image;
+pub use image::{
+    image_dims, read_gray16, read_rgb8, write_jpeg_rgb8, write_png_gray8, write_png_rgb8,
+};
+pub mod layout;
+pub use layout::{
+    DEFAULT_DEPTH_NUM, LayoutKind, Scene, SceneFiles, SceneSummary, SceneView, load_scene, locate,
+    mvsnet_cam_path, mvsnet_depth_path, mvsnet_image_path, mvsnet_pair_path, validate,
+};

@@ -84,7 +84,10 @@ fn parse_id(token: &str, line: usize, what: &str) -> Result<usize, ParseError> {
     token.parse::<usize>().map_err(|_| {
         ParseError::at(
             line,
-            format!("expected {what} (a non-negative integer), found '{}'", shorten(token)),
+            format!(
+                "expected {what} (a non-negative integer), found '{}'",
+                shorten(token)
+            ),
         )
     })
 }
@@ -106,16 +109,16 @@ pub fn parse_pair(text: &str) -> Result<PairList, ParseError> {
     let all = text_lines(text);
     let last_line = all.len();
     let mut lines = all.into_iter().filter(|(_, l)| !l.trim().is_empty());
-    let (line, header) = lines
-        .next()
-        .ok_or_else(|| ParseError::at(1, "expected the number of views (TOTAL_IMAGE_NUM), found an empty file"))?;
+    let (line, header) = lines.next().ok_or_else(|| {
+        ParseError::at(
+            1,
+            "expected the number of views (TOTAL_IMAGE_NUM), found an empty file",
+        )
+    })?;
     let total = single_id(header, line, "the number of views TOTAL_IMAGE_NUM")?;
     let mut entries = Vec::new();
     let mut seen = HashSet::new();
-    loop {
-        let Some((line, ref_text)) = lines.next() else {
-            break;
-        };
+    while let Some((line, ref_text)) = lines.next() {
         if entries.len() == total {
             return Err(ParseError::at(
                 line,
@@ -131,7 +134,10 @@ pub fn parse_pair(text: &str) -> Result<PairList, ParseError> {
         })?;
         let tokens: Vec<&str> = stext.split_whitespace().collect();
         let Some((first, rest)) = tokens.split_first() else {
-            return Err(ParseError::at(sline, "expected the number of source views, found nothing"));
+            return Err(ParseError::at(
+                sline,
+                "expected the number of source views, found nothing",
+            ));
         };
         let count = parse_id(first, sline, "the number of source views")?;
         let listed = rest.len();
@@ -152,7 +158,11 @@ pub fn parse_pair(text: &str) -> Result<PairList, ParseError> {
         let entry = PairEntry { ref_id, sources };
         check_entry(&entry, total, &mut seen).map_err(|m| {
             // A bad reference id is on its own line; anything else is on the source line.
-            let at = if entry.ref_id >= total || m.starts_with("reference") { line } else { sline };
+            let at = if entry.ref_id >= total || m.starts_with("reference") {
+                line
+            } else {
+                sline
+            };
             ParseError::at(at, m)
         })?;
         entries.push(entry);
@@ -167,6 +177,18 @@ pub fn parse_pair(text: &str) -> Result<PairList, ParseError> {
         ));
     }
     Ok(PairList { entries })
+}
+
+/// The 1-based `(reference line, source line)` of each entry of a parseable `pair.txt`, so that
+/// later checks (a source naming a view without a camera) can point at the line.
+pub(crate) fn entry_lines(text: &str) -> Vec<(usize, usize)> {
+    let lines: Vec<usize> = text_lines(text)
+        .into_iter()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(n, _)| n)
+        .skip(1)
+        .collect();
+    lines.chunks_exact(2).map(|c| (c[0], c[1])).collect()
 }
 
 /// Reads and parses a `pair.txt`.
@@ -205,7 +227,13 @@ mod tests {
         let t = "3\n0\n2 1 1520.5 2 30.25\n1\n1 0 7\r\n\n2\n0\n\n";
         let p = parse_pair(t).unwrap();
         assert_eq!(p.entries.len(), 3);
-        assert_eq!(p.entries[0], PairEntry { ref_id: 0, sources: vec![(1, 1520.5), (2, 30.25)] });
+        assert_eq!(
+            p.entries[0],
+            PairEntry {
+                ref_id: 0,
+                sources: vec![(1, 1520.5), (2, 30.25)]
+            }
+        );
         assert_eq!(p.entries[1].sources, vec![(0, 7.0)]);
         assert!(p.entries[2].sources.is_empty());
         assert_eq!(p.get(1).unwrap().sources[0].0, 0);
@@ -222,9 +250,21 @@ mod tests {
             ("", 1, "empty file"),
             ("2\n0\n1 1 1.0\n", 4, "header says 2 views, found 1 entries"),
             ("1\n0\n0\n1\n0\n", 4, "more entries follow"),
-            ("2\n0\n2 1 1.0\n1\n1 0 1\n", 3, "expected 2 (id, score) pairs after the source count, found 2 numbers"),
-            ("2\n0\n1 5 1.0\n1\n1 0 1\n", 3, "source view 5, which is out of range"),
-            ("2\n7\n1 1 1.0\n1\n1 0 1\n", 2, "reference view id 7 is out of range"),
+            (
+                "2\n0\n2 1 1.0\n1\n1 0 1\n",
+                3,
+                "expected 2 (id, score) pairs after the source count, found 2 numbers",
+            ),
+            (
+                "2\n0\n1 5 1.0\n1\n1 0 1\n",
+                3,
+                "source view 5, which is out of range",
+            ),
+            (
+                "2\n7\n1 1 1.0\n1\n1 0 1\n",
+                2,
+                "reference view id 7 is out of range",
+            ),
             ("2\n0\n1 0 1.0\n1\n1 0 1\n", 3, "lists itself"),
             ("2\n0\n1 1 1.0\n0\n1 1 1\n", 4, "listed twice"),
             ("2\n0\n1 1 nan\n1\n1 0 1\n", 3, "finite"),
@@ -243,9 +283,22 @@ mod tests {
         let p = dir.path().join("pair.txt");
         std::fs::write(&p, "2\n0\n1 9 1.0\n1\n1 0 1\n").unwrap();
         let e = read_pair(&p).unwrap_err().to_string();
-        assert!(e.starts_with(&format!("{}:3: view 0 lists source view 9", p.display())), "{e}");
-        let bad = PairList { entries: vec![PairEntry { ref_id: 0, sources: vec![(0, 1.0)] }] };
-        assert!(write_pair(&p, &bad).unwrap_err().to_string().contains("lists itself"));
+        assert!(
+            e.starts_with(&format!("{}:3: view 0 lists source view 9", p.display())),
+            "{e}"
+        );
+        let bad = PairList {
+            entries: vec![PairEntry {
+                ref_id: 0,
+                sources: vec![(0, 1.0)],
+            }],
+        };
+        assert!(
+            write_pair(&p, &bad)
+                .unwrap_err()
+                .to_string()
+                .contains("lists itself")
+        );
     }
 
     fn pair_list() -> impl Strategy<Value = PairList> {

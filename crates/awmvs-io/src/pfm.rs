@@ -52,9 +52,8 @@ fn next_token<'a>(bytes: &'a [u8], pos: &mut usize, what: &str) -> Result<&'a st
             "header: expected {what}, found the end of the file"
         )));
     }
-    std::str::from_utf8(&bytes[start..*pos]).map_err(|_| {
-        ParseError::new(format!("header: expected {what}, found non-text bytes"))
-    })
+    std::str::from_utf8(&bytes[start..*pos])
+        .map_err(|_| ParseError::new(format!("header: expected {what}, found non-text bytes")))
 }
 
 fn parse_header(bytes: &[u8]) -> Result<Header, ParseError> {
@@ -132,7 +131,11 @@ pub fn parse_pfm(bytes: &[u8]) -> Result<PfmImage, ParseError> {
         )));
     };
     if data.len() != expected {
-        let what = if data.len() < expected { "truncated" } else { "too long" };
+        let what = if data.len() < expected {
+            "truncated"
+        } else {
+            "too long"
+        };
         return Err(ParseError::new(format!(
             "{what} data: a {}x{} {} PFM needs {expected} bytes after the header, found {}",
             h.width,
@@ -239,7 +242,9 @@ mod tests {
         for v in [1.0f32, 2.0, 3.0, 4.0] {
             f.extend_from_slice(&v.to_le_bytes());
         }
-        let PfmImage::Gray(g) = parse_pfm(&f).unwrap() else { panic!("not gray") };
+        let PfmImage::Gray(g) = parse_pfm(&f).unwrap() else {
+            panic!("not gray")
+        };
         assert_eq!(g.dims(), (2, 2));
         assert_eq!(g.data(), &[3.0, 4.0, 1.0, 2.0]);
         assert_eq!(*g.at(0, 1), 1.0);
@@ -255,7 +260,9 @@ mod tests {
         for v in [0.5f32, 1.5, 2.5, -7.0, 8.0, 9.25] {
             f.extend_from_slice(&v.to_be_bytes());
         }
-        let PfmImage::Rgb(g) = parse_pfm(&f).unwrap() else { panic!("not rgb") };
+        let PfmImage::Rgb(g) = parse_pfm(&f).unwrap() else {
+            panic!("not rgb")
+        };
         assert_eq!(g.dims(), (1, 2));
         assert_eq!(*g.at(0, 0), [-7.0, 8.0, 9.25]);
         assert_eq!(*g.at(0, 1), [0.5, 1.5, 2.5]);
@@ -265,7 +272,10 @@ mod tests {
     fn crlf_after_scale_is_tolerated() {
         let mut f = b"Pf\r\n1 1\r\n-1\r\n".to_vec();
         f.extend_from_slice(&3.5f32.to_le_bytes());
-        assert_eq!(parse_pfm(&f).unwrap(), PfmImage::Gray(Grid::filled(1, 1, 3.5)));
+        assert_eq!(
+            parse_pfm(&f).unwrap(),
+            PfmImage::Gray(Grid::filled(1, 1, 3.5))
+        );
     }
 
     #[test]
@@ -282,14 +292,20 @@ mod tests {
         let p = dir.path().join("depth_map_0003.pfm");
         std::fs::write(&p, &f).unwrap();
         let e = read_depth_pfm(&p).unwrap_err().to_string();
-        assert!(e.starts_with(&format!("{}: truncated data", p.display())), "{e}");
+        assert!(
+            e.starts_with(&format!("{}: truncated data", p.display())),
+            "{e}"
+        );
         assert!(e.contains("48 bytes") && e.contains("found 40"), "{e}");
     }
 
     #[test]
     fn absurd_sizes_do_not_allocate() {
         let e = parse_pfm(b"Pf\n4000000000 4000000000\n-1\n\0\0\0\0").unwrap_err();
-        assert!(e.message.contains("needs 64000000000000000000") || e.message.contains("do not fit"), "{e}");
+        assert!(
+            e.message.contains("needs 64000000000000000000") || e.message.contains("do not fit"),
+            "{e}"
+        );
         let e = parse_pfm(b"PF\n18446744073709551615 18446744073709551615\n-1\n").unwrap_err();
         assert!(e.message.contains("do not fit"), "{e}");
     }
@@ -297,7 +313,10 @@ mod tests {
     #[test]
     fn bad_headers() {
         for (bytes, needle) in [
-            (&b"P6\n1 1\n-1\n"[..], "'Pf' (grey) or 'PF' (colour), found 'P6'"),
+            (
+                &b"P6\n1 1\n-1\n"[..],
+                "'Pf' (grey) or 'PF' (colour), found 'P6'",
+            ),
             (b"Pf\n0 1\n-1\n", "width (a positive integer), found '0'"),
             (b"Pf\n1 x\n-1\n", "height"),
             (b"Pf\n1 1\n0\n", "non-zero scale"),
@@ -310,7 +329,12 @@ mod tests {
         }
         let mut long = b"Pf\n1 1\n-1\n".to_vec();
         long.extend_from_slice(&[0; 8]);
-        assert!(parse_pfm(&long).unwrap_err().message.starts_with("too long data"));
+        assert!(
+            parse_pfm(&long)
+                .unwrap_err()
+                .message
+                .starts_with("too long data")
+        );
     }
 
     #[test]

@@ -45,7 +45,10 @@ impl PointCloud {
         let mut names = HashSet::new();
         for (name, v) in &self.scalars {
             if v.len() != n {
-                return Err(format!("scalar '{name}' has {} values for {n} points", v.len()));
+                return Err(format!(
+                    "scalar '{name}' has {} values for {n} points",
+                    v.len()
+                ));
             }
             if sanitize(name) != *name {
                 return Err(format!(
@@ -53,7 +56,9 @@ impl PointCloud {
                 ));
             }
             if STANDARD.contains(&name.as_str()) {
-                return Err(format!("scalar name '{name}' clashes with a standard vertex property"));
+                return Err(format!(
+                    "scalar name '{name}' clashes with a standard vertex property"
+                ));
             }
             if !names.insert(name.as_str()) {
                 return Err(format!("scalar name '{name}' is used twice"));
@@ -63,8 +68,28 @@ impl PointCloud {
     }
 }
 
-/// Property names the writer uses itself.
-const STANDARD: [&str; 9] = ["x", "y", "z", "nx", "ny", "nz", "red", "green", "blue"];
+/// Property names the reader maps to positions, normals or colours (so a scalar of that name
+/// would not come back as a scalar).
+const STANDARD: [&str; 18] = [
+    "x",
+    "y",
+    "z",
+    "nx",
+    "ny",
+    "nz",
+    "normal_x",
+    "normal_y",
+    "normal_z",
+    "red",
+    "green",
+    "blue",
+    "r",
+    "g",
+    "b",
+    "diffuse_red",
+    "diffuse_green",
+    "diffuse_blue",
+];
 
 /// How [`encode_ply`] writes the data.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -202,7 +227,10 @@ fn parse_header(bytes: &[u8]) -> Result<Header, ParseError> {
         let words: Vec<&str> = text.split_whitespace().collect();
         if line_no == 1 {
             if text != "ply" {
-                return Err(ParseError::at(1, format!("expected 'ply', found '{}'", shorten(text))));
+                return Err(ParseError::at(
+                    1,
+                    format!("expected 'ply', found '{}'", shorten(text)),
+                ));
             }
             continue;
         }
@@ -233,7 +261,10 @@ fn parse_header(bytes: &[u8]) -> Result<Header, ParseError> {
                     ))
                 })?;
                 if elements.iter().any(|e| e.name == *name) {
-                    return Err(err(format!("element '{}' is declared twice", shorten(name))));
+                    return Err(err(format!(
+                        "element '{}' is declared twice",
+                        shorten(name)
+                    )));
                 }
                 elements.push(Element {
                     name: name.to_string(),
@@ -295,9 +326,8 @@ fn parse_header(bytes: &[u8]) -> Result<Header, ParseError> {
             }
         }
     }
-    let encoding = encoding.ok_or_else(|| {
-        ParseError::at(2, "expected a 'format' line in the header, found none")
-    })?;
+    let encoding = encoding
+        .ok_or_else(|| ParseError::at(2, "expected a 'format' line in the header, found none"))?;
     Ok(Header {
         encoding,
         elements,
@@ -358,7 +388,11 @@ macro_rules! num {
     ($t:ty, $b:expr, $big:expr) => {{
         let mut a = [0u8; std::mem::size_of::<$t>()];
         a.copy_from_slice($b);
-        if $big { <$t>::from_be_bytes(a) } else { <$t>::from_le_bytes(a) }
+        if $big {
+            <$t>::from_be_bytes(a)
+        } else {
+            <$t>::from_le_bytes(a)
+        }
     }};
 }
 
@@ -379,7 +413,7 @@ impl Values for Binary<'_> {
     }
 
     fn skip(&mut self, n: usize, ty: Ty, what: &dyn Fn() -> String) -> Result<(), ParseError> {
-        let bytes = n.checked_mul(ty.size()).unwrap_or(usize::MAX);
+        let bytes = n.saturating_mul(ty.size());
         self.take(bytes, what).map(|_| ())
     }
 
@@ -453,7 +487,10 @@ impl<'a> Ascii<'a> {
             Some(t) => Ok(t),
             None => Err(ParseError::at(
                 self.line,
-                format!("truncated data: expected {}, found the end of the file", what()),
+                format!(
+                    "truncated data: expected {}, found the end of the file",
+                    what()
+                ),
             )),
         }
     }
@@ -465,7 +502,12 @@ impl Values for Ascii<'_> {
         let bad = |line| {
             ParseError::at(
                 line,
-                format!("expected a {} for {}, found '{}'", ty.name(), what(), shorten(t)),
+                format!(
+                    "expected a {} for {}, found '{}'",
+                    ty.name(),
+                    what(),
+                    shorten(t)
+                ),
             )
         };
         match ty {
@@ -503,9 +545,9 @@ impl Values for Ascii<'_> {
         Ok(())
     }
 
-    fn capacity_for(&self, count: usize, _min_size: usize) -> usize {
-        // Every ascii item takes at least two bytes (a digit and a separator).
-        count.min(self.len / 2)
+    fn capacity_for(&self, count: usize, min_size: usize) -> usize {
+        // Every ascii value takes at least two bytes (a digit and a separator).
+        count.min(self.len / (2 * min_size.max(1)))
     }
 
     fn check_fits(&self, _el: &Element, _min_size: usize) -> Result<(), ParseError> {
@@ -547,7 +589,10 @@ fn list_len(v: f64, what: &dyn Fn() -> String, line: Option<usize>) -> Result<us
     } else {
         Err(ParseError {
             line,
-            message: format!("expected a non-negative list length for {}, found {v}", what()),
+            message: format!(
+                "expected a non-negative list length for {}, found {v}",
+                what()
+            ),
         })
     }
 }
@@ -617,7 +662,9 @@ fn vertex_plan(el: &Element) -> Result<(Vec<Dest>, bool, bool, Vec<String>), Par
     let mut plan = vec![Dest::Skip; el.props.len()];
     let mut scalars = Vec::new();
     for (i, p) in el.props.iter().enumerate() {
-        let Prop::Scalar { name, ty } = p else { continue };
+        let Prop::Scalar { name, ty } = p else {
+            continue;
+        };
         plan[i] = if let Some(a) = pos.iter().position(|&q| q == Some(i)) {
             Dest::Pos(a)
         } else if let Some(a) = col.iter().position(|&q| has_col && q == Some(i)) {
@@ -636,6 +683,8 @@ fn read_vertices(r: &mut dyn Values, el: &Element) -> Result<PointCloud, ParseEr
     let (plan, has_col, has_nor, names) = vertex_plan(el)?;
     let min = min_item_size(el);
     r.check_fits(el, min)?;
+    // Bounded by the data length, so a lying header cannot make us allocate much more than
+    // the file's size.
     let cap = r.capacity_for(el.count, min);
     let mut positions = Vec::with_capacity(cap);
     let mut colors = has_col.then(|| Vec::with_capacity(cap));
@@ -699,7 +748,11 @@ pub fn parse_ply(bytes: &[u8]) -> Result<PointCloud, ParseError> {
     let r: &mut dyn Values = match h.encoding {
         Encoding::Ascii => {
             text = std::str::from_utf8(data).map_err(|e| {
-                let line = h.data_line + data[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count();
+                let line = h.data_line
+                    + data[..e.valid_up_to()]
+                        .iter()
+                        .filter(|&&b| b == b'\n')
+                        .count();
                 ParseError::at(line, "expected ascii numbers, found non-text bytes")
             })?;
             ascii = Ascii::new(text, h.data_line);
@@ -736,7 +789,13 @@ pub fn read_ply(path: &Path) -> Result<PointCloud, IoError> {
 fn sanitize(name: &str) -> String {
     let s: String = name
         .chars()
-        .map(|c| if c.is_whitespace() || c.is_control() { '_' } else { c })
+        .map(|c| {
+            if c.is_whitespace() || c.is_control() {
+                '_'
+            } else {
+                c
+            }
+        })
         .collect();
     if s.is_empty() { "scalar".into() } else { s }
 }
@@ -779,19 +838,32 @@ pub fn encode_ply(cloud: &PointCloud, format: PlyFormat) -> Vec<u8> {
     }
     h.push_str("end_header\n");
     let mut out = h.into_bytes();
-    let normal = |i: usize| cloud.normals.as_ref().map(|v| v.get(i).copied().unwrap_or_default());
-    let color = |i: usize| cloud.colors.as_ref().map(|v| v.get(i).copied().unwrap_or_default());
+    let normal = |i: usize| {
+        cloud
+            .normals
+            .as_ref()
+            .map(|v| v.get(i).copied().unwrap_or_default())
+    };
+    let color = |i: usize| {
+        cloud
+            .colors
+            .as_ref()
+            .map(|v| v.get(i).copied().unwrap_or_default())
+    };
     let scalar = |k: usize, i: usize| cloud.scalars[k].1.get(i).copied().unwrap_or(0.0);
     match format {
         PlyFormat::BinaryLittleEndian => {
-            let per_point = 12 + 12 * usize::from(cloud.normals.is_some())
+            let per_point = 12
+                + 12 * usize::from(cloud.normals.is_some())
                 + 3 * usize::from(cloud.colors.is_some())
                 + 4 * names.len();
             out.reserve(n * per_point);
             for (i, p) in cloud.positions.iter().enumerate() {
-                p.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
+                p.iter()
+                    .for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
                 if let Some(nv) = normal(i) {
-                    nv.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
+                    nv.iter()
+                        .for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
                 }
                 if let Some(c) = color(i) {
                     out.extend_from_slice(&c);

@@ -28,7 +28,11 @@ fn files(kind: &str, target: &str) -> Vec<PathBuf> {
 
 fn replay(target: &str, check: fn(&[u8]) -> bool) {
     let seeds = files("seeds", target);
-    assert!(!seeds.is_empty(), "no seeds for {target} under {}", fuzz_dir().display());
+    assert!(
+        !seeds.is_empty(),
+        "no seeds for {target} under {}",
+        fuzz_dir().display()
+    );
     for path in &seeds {
         let bytes = std::fs::read(path).unwrap();
         assert!(check(&bytes), "seed {} does not parse", path.display());
