@@ -334,7 +334,7 @@ fn locate_dtu(
 }
 
 /// Finds the files of the scene at `root`. With `kind == None` the layout is detected from
-/// the directory names: `images/`+`cams/`+`pair.txt` (or `cams/pair.txt`) → MVSNet,
+/// the directory names: `images/`+`cams/` (+`pair.txt` or `cams/pair.txt`) → MVSNet,
 /// `blended_images/`+`cams/` → BlendedMVS, `Cameras/`+`Rectified/` → DTU training, where the
 /// lowest-numbered scan and light 3 are picked (recorded in [`SceneFiles::notes`]).
 pub fn locate(root: &Path, kind: Option<LayoutKind>) -> Result<SceneFiles, IoError> {
@@ -350,8 +350,8 @@ pub fn locate(root: &Path, kind: Option<LayoutKind>) -> Result<SceneFiles, IoErr
         Some(LayoutKind::DtuTraining { scan, light }) => locate_dtu(root, scan, light, Vec::new()),
         None => {
             let d = |n: &str| root.join(n).is_dir();
-            let has_pair = mvsnet_pair_path(root).is_file() || root.join("cams/pair.txt").is_file();
-            if d("images") && d("cams") && has_pair {
+            // images/ + cams/ without a pair list is still MVSNet: say the pair list is missing.
+            if d("images") && d("cams") {
                 locate_mvsnet(root)
             } else if d("blended_images") && d("cams") {
                 locate_blended(root)

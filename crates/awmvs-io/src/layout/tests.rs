@@ -297,6 +297,12 @@ fn unknown_layouts_are_refused() {
         .to_string();
     assert!(e.contains("expected a scene directory"), "{e}");
     std::fs::create_dir_all(dir.path().join("cams")).unwrap();
+    std::fs::create_dir_all(dir.path().join("images")).unwrap();
+    let e = locate(dir.path(), None).unwrap_err();
+    assert_eq!(
+        rel(&e, dir.path()),
+        "pair.txt: expected pair.txt here or in cams/, found neither"
+    );
     let e = locate(dir.path(), Some(LayoutKind::BlendedMvs)).unwrap_err();
     assert_eq!(
         rel(&e, dir.path()),
