@@ -1,1 +1,109 @@
-//! awmvs-synth: procedural scenes.
+//! awmvs-synth: procedural multi-view scenes with exact ground truth.
+//!
+//! A small ray caster renders textured spheres, boxes, cylinders and bumpy height-field mounds
+//! on a ground disc inside a backdrop wall, lit by a point light (Lambert + Blinn–Phong, shadows),
+//! from calibrated views on a hemisphere arc. Ground truth is exact: the z-depth of the first hit
+//! through every pixel centre. Everything derives from the config's seed, so the same config
+//! gives byte-identical files; training sets derive one seed per scene.
+
+pub mod config;
+pub mod gt;
+pub mod noise;
+pub mod render;
+pub mod rig;
+pub mod scene;
+pub mod shapes;
+pub mod texture;
+pub mod write;
+
+pub use config::{RenderConfig, RigConfig, SceneConfig, SynthConfig};
+pub use write::{write_scene, write_training_set};
+
+use awmvs_core::{Camera, DepthMap, DepthRange, GeometryError, RgbImage};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Why a scene could not be generated or written.
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    /// A config value out of its domain.
+    #[error("invalid synth config: {field}: {why}")]
+    InvalidConfig { field: &'static str, why: String },
+    /// A camera or range could not be built (a config producing degenerate geometry).
+    #[error("synthetic geometry is invalid: {0}")]
+    Geometry(#[from] GeometryError),
+    /// A view sees no surface at all, so it has no depth range.
+    #[error("view {view} sees no surface (all pixels are background); widen the wall or move the cameras")]
+    NoDepth { view: usize },
+    /// The config could not be (de)serialised as TOML.
+    #[error("synth config TOML: {0}")]
+    Toml(String),
+    /// Writing an output file failed.
+    #[error(transparent)]
+    Io(#[from] awmvs_io::IoError),
+}
+
+/// A generated scene, in memory. Index `i` of every per-view vector is view `i`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SynthScene {
+    /// Calibrated cameras (OpenCV convention, world z up).
+    pub cameras: Vec<Camera>,
+    /// Per view: contains all its GT depths with `depth_margin` to spare.
+    pub depth_ranges: Vec<DepthRange>,
+    /// Rendered images.
+    pub images: Vec<RgbImage>,
+    /// Exact GT z-depth at pixel centres; 0 where the ray escapes (a hole).
+    pub depths: Vec<DepthMap>,
+    /// Per reference view: source views by descending pair score.
+    pub pairs: Vec<Vec<(usize, f64)>>,
+    /// Points on the true surfaces, seen by at least one view.
+    pub gt_points: Vec<[f32; 3]>,
+    /// Colour of each GT point (from the view that sampled it).
+    pub gt_colors: Vec<[u8; 3]>,
+}
+
+/// Generates a scene from `cfg` (validated first).
+pub fn generate(cfg: &SynthConfig) -> Result<SynthScene, SynthError> {
+    cfg.validate()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let world = scene::build_world(&mut rng, cfg);
+    let cameras = rig::build_rig(&mut rng, cfg, world.center)?;
+    let exposures: Vec<f64> = (0..cfg.num_views)
+        .map(|_| 1.0 + cfg.render.exposure_jitter * (2.0 * rng.random::<f64>() - 1.0))
+        .collect();
+    let mut images = Vec::with_capacity(cfg.num_views);
+    let mut depths = Vec::with_capacity(cfg.num_views);
+    for (view, (cam, &exposure)) in cameras.iter().zip(&exposures).enumerate() {
+        let (img, dep) = render::render_view(&world, cfg, cam, render::ViewParams { view, exposure });
+        images.push(img);
+        depths.push(dep);
+    }
+    let depth_ranges = depths
+        .iter()
+        .enumerate()
+        .map(|(v, d)| gt::depth_range(d, cfg.depth_margin, v))
+        .collect::<Result<Vec<_>, _>>()?;
+    let pairs = gt::pairs(&cameras, &depths, cfg);
+    let (gt_points, gt_colors) = gt::gt_cloud(
+        &cameras,
+        &depths,
+        &images,
+        cfg.gt_point_stride,
+        cfg.visibility_tolerance,
+    );
+    Ok(SynthScene {
+        cameras,
+        depth_ranges,
+        images,
+        depths,
+        pairs,
+        gt_points,
+        gt_colors,
+    })
+}
+
+/// Seed of scene `k` of a training set: a hash of the base seed and the index, so scenes are
+/// independent and adding scenes never changes earlier ones.
+pub fn scene_seed(base: u64, k: usize) -> u64 {
+    noise::hash_words(&[base, k as u64, 0x7363_656e_6573])
+}
