@@ -182,7 +182,10 @@ fn check_range(field: &'static str, r: [f64; 2], lo: f64, hi: f64) -> Result<(),
     if !(r[0].is_finite() && r[1].is_finite() && r[0] <= r[1] && r[0] >= lo && r[1] <= hi) {
         return Err(bad(
             field,
-            format!("[{}, {}] must be finite, ordered and within [{lo}, {hi}]", r[0], r[1]),
+            format!(
+                "[{}, {}] must be finite, ordered and within [{lo}, {hi}]",
+                r[0], r[1]
+            ),
         ));
     }
     Ok(())
@@ -204,17 +207,29 @@ impl SynthConfig {
         if self.width < 2 || self.height < 2 {
             return Err(bad(
                 "width/height",
-                format!("{}x{} is too small: need at least 2x2", self.width, self.height),
+                format!(
+                    "{}x{} is too small: need at least 2x2",
+                    self.width, self.height
+                ),
             ));
         }
         if self.depth_num < 2 {
-            return Err(bad("depth_num", format!("{} must be at least 2", self.depth_num)));
+            return Err(bad(
+                "depth_num",
+                format!("{} must be at least 2", self.depth_num),
+            ));
         }
         if !(self.depth_margin.is_finite() && (0.0..0.5).contains(&self.depth_margin)) {
-            return Err(bad("depth_margin", format!("{} must be in [0, 0.5)", self.depth_margin)));
+            return Err(bad(
+                "depth_margin",
+                format!("{} must be in [0, 0.5)", self.depth_margin),
+            ));
         }
         if self.gt_point_stride == 0 || self.pair_point_stride == 0 {
-            return Err(bad("gt_point_stride/pair_point_stride", "must be at least 1".into()));
+            return Err(bad(
+                "gt_point_stride/pair_point_stride",
+                "must be at least 1".into(),
+            ));
         }
         if !(self.visibility_tolerance.is_finite() && self.visibility_tolerance > 0.0) {
             return Err(bad("visibility_tolerance", "must be > 0".into()));
@@ -235,7 +250,10 @@ impl SynthConfig {
         }
         let sc = &self.scene;
         if sc.num_objects[0] > sc.num_objects[1] || sc.num_mounds[0] > sc.num_mounds[1] {
-            return Err(bad("scene.num_objects/num_mounds", "ranges must be ordered".into()));
+            return Err(bad(
+                "scene.num_objects/num_mounds",
+                "ranges must be ordered".into(),
+            ));
         }
         for (field, v) in [
             ("scene.layout_radius", sc.layout_radius),
@@ -261,7 +279,10 @@ impl SynthConfig {
         }
         let vs = &self.view_selection;
         if !(vs.sigma1_deg > 0.0 && vs.sigma2_deg > 0.0 && vs.theta0_deg.is_finite()) {
-            return Err(bad("view_selection", "sigmas must be > 0 and theta0 finite".into()));
+            return Err(bad(
+                "view_selection",
+                "sigmas must be > 0 and theta0 finite".into(),
+            ));
         }
         Ok(())
     }

@@ -24,7 +24,9 @@ pub fn depth_range(depth: &DepthMap, margin: f64, view: usize) -> Result<DepthRa
     Ok(range)
 }
 
-/// Whether view `cam` with GT `depth` sees world point `p` unoccluded (relative tolerance).
+/// Whether view `cam` with GT `depth` sees world point `p` unoccluded: its GT depth at the
+/// projection matches the point's z within `tol` (relative). Bilinear where all four
+/// neighbours have depth, else the nearest pixel (so points next to holes are not lost).
 pub fn sees(cam: &Camera, depth: &DepthMap, p: DVec3, tol: f64) -> bool {
     let Some((px, z)) = cam.project(p) else {
         return false;
@@ -33,12 +35,8 @@ pub fn sees(cam: &Camera, depth: &DepthMap, p: DVec3, tol: f64) -> bool {
     if c < 0.0 || r < 0.0 {
         return false;
     }
-    // Nearest pixel: bilinear look-ups refuse edges next to holes, which would hide points.
     match depth.get(c as usize, r as usize) {
         Some(&d) if DepthMap::is_valid_depth(d) => {
-            // Compare with the depth the neighbour pixel's ray has at the point's offset:
-            // at grazing angles a half-pixel shift changes depth by more than `tol`, so use
-            // the bilinear value when it exists.
             let dz = depth.sample_bilinear(px.x, px.y).unwrap_or(f64::from(d));
             (dz - z).abs() <= tol * z
         }
@@ -94,7 +92,12 @@ pub fn visible_samples(
 
 /// Source views per reference view from the pair score over visible surface samples.
 pub fn pairs(cameras: &[Camera], depths: &[DepthMap], cfg: &SynthConfig) -> Vec<Vec<(usize, f64)>> {
-    let (points, visible) = visible_samples(cameras, depths, cfg.pair_point_stride, cfg.visibility_tolerance);
+    let (points, visible) = visible_samples(
+        cameras,
+        depths,
+        cfg.pair_point_stride,
+        cfg.visibility_tolerance,
+    );
     let centers: Vec<DVec3> = cameras.iter().map(Camera::center).collect();
     select_sources(&centers, &visible, &points, &cfg.view_selection)
 }

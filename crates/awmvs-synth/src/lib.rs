@@ -33,11 +33,16 @@ pub enum SynthError {
     #[error("synthetic geometry is invalid: {0}")]
     Geometry(#[from] GeometryError),
     /// A view sees no surface at all, so it has no depth range.
-    #[error("view {view} sees no surface (all pixels are background); widen the wall or move the cameras")]
+    #[error(
+        "view {view} sees no surface (all pixels are background); widen the wall or move the cameras"
+    )]
     NoDepth { view: usize },
     /// The config could not be (de)serialised as TOML.
     #[error("synth config TOML: {0}")]
     Toml(String),
+    /// A scene whose per-view vectors disagree in length (built by hand, not by `generate`).
+    #[error("inconsistent scene: {0}")]
+    InconsistentScene(String),
     /// Writing an output file failed.
     #[error(transparent)]
     Io(#[from] awmvs_io::IoError),
@@ -74,7 +79,8 @@ pub fn generate(cfg: &SynthConfig) -> Result<SynthScene, SynthError> {
     let mut images = Vec::with_capacity(cfg.num_views);
     let mut depths = Vec::with_capacity(cfg.num_views);
     for (view, (cam, &exposure)) in cameras.iter().zip(&exposures).enumerate() {
-        let (img, dep) = render::render_view(&world, cfg, cam, render::ViewParams { view, exposure });
+        let (img, dep) =
+            render::render_view(&world, cfg, cam, render::ViewParams { view, exposure });
         images.push(img);
         depths.push(dep);
     }

@@ -16,9 +16,9 @@ pub fn mix64(mut x: u64) -> u64 {
 /// Hashes a sequence of words into one (order matters).
 #[inline]
 pub fn hash_words(words: &[u64]) -> u64 {
-    words
-        .iter()
-        .fold(0x243f_6a88_85a3_08d3, |h, &w| mix64(h ^ w.wrapping_add(0x9e37_79b9_7f4a_7c15)))
+    words.iter().fold(0x243f_6a88_85a3_08d3, |h, &w| {
+        mix64(h ^ w.wrapping_add(0x9e37_79b9_7f4a_7c15))
+    })
 }
 
 /// A uniform value in `[0, 1)` from a hash.
@@ -96,7 +96,11 @@ mod tests {
     fn noise_is_continuous_and_bounded() {
         let seed = 42;
         for i in 0..1000 {
-            let p = DVec3::new(i as f64 * 0.0137, -(i as f64) * 0.0071, 0.3 + i as f64 * 0.003);
+            let p = DVec3::new(
+                i as f64 * 0.0137,
+                -(i as f64) * 0.0071,
+                0.3 + i as f64 * 0.003,
+            );
             let a = value_noise(seed, p);
             let b = value_noise(seed, p + DVec3::splat(1e-7));
             assert!((0.0..1.0).contains(&a));

@@ -59,7 +59,12 @@ fn to_u8(linear: f64, noise: f64) -> u8 {
 }
 
 /// Renders one view: image and GT depth.
-pub fn render_view(world: &World, cfg: &SynthConfig, cam: &Camera, vp: ViewParams) -> (RgbImage, DepthMap) {
+pub fn render_view(
+    world: &World,
+    cfg: &SynthConfig,
+    cam: &Camera,
+    vp: ViewParams,
+) -> (RgbImage, DepthMap) {
     let (w, h) = (cfg.width, cfg.height);
     let spp = cfg.render.samples_per_pixel.max(1);
     let o = cam.center();

@@ -16,7 +16,11 @@ fn sym(rng: &mut impl Rng, a: f64) -> f64 {
 }
 
 /// Builds `cfg.num_views` cameras aimed at `center` (world z up).
-pub fn build_rig(rng: &mut impl Rng, cfg: &SynthConfig, center: DVec3) -> Result<Vec<Camera>, SynthError> {
+pub fn build_rig(
+    rng: &mut impl Rng,
+    cfg: &SynthConfig,
+    center: DVec3,
+) -> Result<Vec<Camera>, SynthError> {
     let rig = &cfg.rig;
     let n = cfg.num_views;
     let (w, h) = (cfg.width as f64, cfg.height as f64);
@@ -33,10 +37,12 @@ pub fn build_rig(rng: &mut impl Rng, cfg: &SynthConfig, center: DVec3) -> Result
         } else {
             i as f64 / (n - 1) as f64
         };
-        let az = az0 + (rig.azimuth_span_deg * (frac - 0.5) + sym(rng, rig.azimuth_jitter_deg)).to_radians();
+        let az = az0
+            + (rig.azimuth_span_deg * (frac - 0.5) + sym(rng, rig.azimuth_jitter_deg)).to_radians();
         // Golden-ratio sequence: elevations interleave instead of climbing with azimuth.
         let e_frac = (e_phase + i as f64 * 0.618_033_988_75).fract();
-        let el = (rig.elevation_deg[0] + (rig.elevation_deg[1] - rig.elevation_deg[0]) * e_frac).to_radians();
+        let el = (rig.elevation_deg[0] + (rig.elevation_deg[1] - rig.elevation_deg[0]) * e_frac)
+            .to_radians();
         let dist = uniform(rng, rig.distance[0], rig.distance[1]);
         let dir = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
         let eye = center + dir * dist;

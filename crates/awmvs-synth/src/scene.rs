@@ -76,7 +76,12 @@ impl World {
     }
 }
 
-fn material(rng: &mut impl Rng, cfg: &SynthConfig, fine_freq: f64, pattern: Option<u32>) -> Material {
+fn material(
+    rng: &mut impl Rng,
+    cfg: &SynthConfig,
+    fine_freq: f64,
+    pattern: Option<u32>,
+) -> Material {
     let [s0, s1] = cfg.render.specular;
     let [h0, h1] = cfg.render.shininess;
     Material {
@@ -172,7 +177,11 @@ pub fn build_world(rng: &mut impl Rng, cfg: &SynthConfig) -> World {
                 }
             }
             1 => {
-                let half = DVec3::new(uniform(rng, 0.12, 0.5), uniform(rng, 0.12, 0.5), uniform(rng, 0.12, 0.45));
+                let half = DVec3::new(
+                    uniform(rng, 0.12, 0.5),
+                    uniform(rng, 0.12, 0.5),
+                    uniform(rng, 0.12, 0.45),
+                );
                 let yaw = DMat3::from_rotation_z(uniform(rng, 0.0, std::f64::consts::TAU));
                 let tilt = DMat3::from_rotation_x(uniform(rng, -0.25, 0.25));
                 Shape::Box {
@@ -197,8 +206,13 @@ pub fn build_world(rng: &mut impl Rng, cfg: &SynthConfig) -> World {
     objects.extend(mounds);
     let az = uniform(rng, 0.0, std::f64::consts::TAU);
     let el = uniform(rng, 35f64.to_radians(), 75f64.to_radians());
-    let light = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * uniform(rng, 5.0, 8.0);
-    let tint = DVec3::new(uniform(rng, 0.9, 1.1), uniform(rng, 0.9, 1.1), uniform(rng, 0.9, 1.1));
+    let light =
+        DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * uniform(rng, 5.0, 8.0);
+    let tint = DVec3::new(
+        uniform(rng, 0.9, 1.1),
+        uniform(rng, 0.9, 1.1),
+        uniform(rng, 0.9, 1.1),
+    );
     World {
         objects,
         light,

@@ -23,7 +23,8 @@ pub fn wave_sin(x: f64) -> f64 {
     let r2 = r * r;
     r * (1.0
         + r2 * (-1.0 / 6.0
-            + r2 * (1.0 / 120.0 + r2 * (-1.0 / 5040.0 + r2 * (1.0 / 362_880.0 + r2 * (-1.0 / 39_916_800.0))))))
+            + r2 * (1.0 / 120.0
+                + r2 * (-1.0 / 5040.0 + r2 * (1.0 / 362_880.0 + r2 * (-1.0 / 39_916_800.0))))))
 }
 
 /// `(sin x, cos x)` from [`wave_sin`].
@@ -62,10 +63,15 @@ pub enum Shape {
     /// A bumpy height-field mound (the displaced surface).
     Mound(Mound),
     /// The ground disc z = 0, seen from above only.
-    Ground { radius: f64 },
+    Ground {
+        radius: f64,
+    },
     /// The backdrop: an inward-facing cylinder around the z axis, one-sided so that its
     /// near half is invisible from outside and its far half closes the background.
-    Wall { radius: f64, height: f64 },
+    Wall {
+        radius: f64,
+        height: f64,
+    },
 }
 
 /// A ray hit: parameter along the (unit) ray and unit outward normal.
@@ -96,6 +102,55 @@ impl Shape {
         match self {
             Shape::Mound(m) => m.occludes(o, d, t_max),
             other => other.intersect(o, d, t_max).is_some(),
+        }
+    }
+
+    /// How far `p` is from the surface, exactly or as the residual of its implicit equation
+    /// (vertical gap for the mound): 0 on the surface. For checks that GT points lie on it.
+    pub fn surface_residual(&self, p: DVec3) -> f64 {
+        match self {
+            Shape::Sphere { center, radius } => ((p - *center).length() - radius).abs(),
+            Shape::Box {
+                center,
+                half,
+                to_local,
+            } => {
+                let q = (*to_local * (p - *center)).abs() - *half;
+                (q.max(DVec3::ZERO).length() + q.max_element().min(0.0)).abs()
+            }
+            Shape::Cylinder {
+                base,
+                radius,
+                height,
+            } => {
+                let l = p - *base;
+                let q = DVec2::new(
+                    DVec2::new(l.x, l.y).length() - radius,
+                    (l.z - 0.5 * height).abs() - 0.5 * height,
+                );
+                (q.max(DVec2::ZERO).length() + q.max_element().min(0.0)).abs()
+            }
+            Shape::Mound(m) => {
+                if (DVec2::new(p.x, p.y) - m.center).length() < m.radius {
+                    (p.z - m.height_at(DVec2::new(p.x, p.y))).abs()
+                } else {
+                    f64::INFINITY
+                }
+            }
+            Shape::Ground { radius } => {
+                if p.x * p.x + p.y * p.y <= radius * radius {
+                    p.z.abs()
+                } else {
+                    f64::INFINITY
+                }
+            }
+            Shape::Wall { radius, height } => {
+                if (0.0..=*height).contains(&p.z) {
+                    (DVec2::new(p.x, p.y).length() - radius).abs()
+                } else {
+                    f64::INFINITY
+                }
+            }
         }
     }
 
@@ -159,10 +214,12 @@ impl Shape {
                 }
                 let t = -o.z / d.z;
                 let p = o + d * t;
-                (t > T_MIN && t < t_max && p.x * p.x + p.y * p.y <= radius * radius).then_some(Hit {
-                    t,
-                    normal: DVec3::Z,
-                })
+                (t > T_MIN && t < t_max && p.x * p.x + p.y * p.y <= radius * radius).then_some(
+                    Hit {
+                        t,
+                        normal: DVec3::Z,
+                    },
+                )
             }
             Shape::Wall { radius, height } => {
                 let (o2, d2) = (DVec2::new(o.x, o.y), DVec2::new(d.x, d.y));
@@ -234,7 +291,10 @@ impl Mound {
         // max |∇w| of w = (1 − r²/R²)² is 8 / (3√3 R), reached at r = R/√3; max w = 1.
         let dw = 8.0 / (3.0 * 3f64.sqrt() * radius);
         // |∇²w| ≤ 12 / R² (w = (1 − s)², s = r²/R²); |∇²S| ≤ Σ |amp| |k|².
-        let curv_sum: f64 = waves.iter().map(|w| w.amp.abs() * w.k.length_squared()).sum();
+        let curv_sum: f64 = waves
+            .iter()
+            .map(|w| w.amp.abs() * w.k.length_squared())
+            .sum();
         let ddw = 12.0 / (radius * radius);
         Self {
             center,
@@ -244,7 +304,9 @@ impl Mound {
             // 1% margin: the polynomial sine's derivative is not exactly cos.
             slope_bound: 1.01 * height * (dw * (1.0 + amp_sum) + grad_sum),
             top: height * (1.0 + amp_sum),
-            curvature_bound: 1.01 * height * (ddw * (1.0 + amp_sum) + 2.0 * dw * grad_sum + curv_sum),
+            curvature_bound: 1.01
+                * height
+                * (ddw * (1.0 + amp_sum) + 2.0 * dw * grad_sum + curv_sum),
         }
     }
 
@@ -260,7 +322,12 @@ impl Mound {
         if r2 >= 1.0 {
             return 0.0;
         }
-        let s: f64 = 1.0 + self.waves.iter().map(|w| w.amp * wave_sin(w.k.dot(q) + w.phase)).sum::<f64>();
+        let s: f64 = 1.0
+            + self
+                .waves
+                .iter()
+                .map(|w| w.amp * wave_sin(w.k.dot(q) + w.phase))
+                .sum::<f64>();
         self.height * (1.0 - r2) * (1.0 - r2) * s
     }
 
@@ -330,7 +397,13 @@ impl Mound {
     }
 
     /// Marches to the first bracket `(t, gap ≥ 0), (t', gap < 0)` of a crossing.
-    fn march(&self, o: DVec3, d: DVec3, t_max: f64, min_step: f64) -> Option<((f64, f64), (f64, f64))> {
+    fn march(
+        &self,
+        o: DVec3,
+        d: DVec3,
+        t_max: f64,
+        min_step: f64,
+    ) -> Option<((f64, f64), (f64, f64))> {
         let (t0, t1) = self.clip(o, d, t_max)?;
         let dxy = DVec2::new(d.x, d.y).length();
         let dz = d.z.abs();
@@ -440,7 +513,9 @@ mod tests {
         };
         let h = b.intersect(o, d, 100.0).unwrap();
         assert!(approx(h.t, 8.75, 1e-12) && approx(h.normal.z, 1.0, 1e-12));
-        let side = b.intersect(DVec3::new(-5.0, 0.0, 1.0), DVec3::X, 100.0).unwrap();
+        let side = b
+            .intersect(DVec3::new(-5.0, 0.0, 1.0), DVec3::X, 100.0)
+            .unwrap();
         assert!(side.normal.x < -0.9);
         let c = Shape::Cylinder {
             base: DVec3::ZERO,
@@ -449,7 +524,9 @@ mod tests {
         };
         let h = c.intersect(o, d, 100.0).unwrap();
         assert!(approx(h.t, 8.0, 1e-12) && h.normal == DVec3::Z);
-        let h = c.intersect(DVec3::new(-5.0, 0.0, 1.0), DVec3::X, 100.0).unwrap();
+        let h = c
+            .intersect(DVec3::new(-5.0, 0.0, 1.0), DVec3::X, 100.0)
+            .unwrap();
         assert!(approx(h.t, 4.0, 1e-12) && approx(h.normal.x, -1.0, 1e-12));
     }
 
@@ -458,7 +535,10 @@ mod tests {
         for i in -20000..20000 {
             let x = i as f64 * 0.00731;
             let (s, c) = wave_sin_cos(x);
-            assert!((s - x.sin()).abs() < 2e-7 && (c - x.cos()).abs() < 2e-7, "{x}");
+            assert!(
+                (s - x.sin()).abs() < 2e-7 && (c - x.cos()).abs() < 2e-7,
+                "{x}"
+            );
         }
     }
 
@@ -469,14 +549,25 @@ mod tests {
             height: 4.0,
         };
         // From outside, through the near side, onto the far side.
-        let h = w.intersect(DVec3::new(-5.0, 0.0, 1.0), DVec3::X, 100.0).unwrap();
+        let h = w
+            .intersect(DVec3::new(-5.0, 0.0, 1.0), DVec3::X, 100.0)
+            .unwrap();
         assert!(approx(h.t, 8.0, 1e-12) && approx(h.normal.x, -1.0, 1e-12));
         // Over the top: a hole.
         let d = DVec3::new(1.0, 0.0, 1.0).normalize();
         assert!(w.intersect(DVec3::new(-5.0, 0.0, 1.0), d, 100.0).is_none());
         let g = Shape::Ground { radius: 5.0 };
-        assert!(g.intersect(DVec3::new(0.0, 0.0, -1.0), DVec3::Z, 10.0).is_none());
-        assert!(approx(g.intersect(DVec3::new(0.0, 0.0, 2.0), -DVec3::Z, 10.0).unwrap().t, 2.0, 0.0));
+        assert!(
+            g.intersect(DVec3::new(0.0, 0.0, -1.0), DVec3::Z, 10.0)
+                .is_none()
+        );
+        assert!(approx(
+            g.intersect(DVec3::new(0.0, 0.0, 2.0), -DVec3::Z, 10.0)
+                .unwrap()
+                .t,
+            2.0,
+            0.0
+        ));
     }
 
     fn test_mound() -> Mound {
@@ -502,7 +593,11 @@ mod tests {
         for i in 0..400 {
             let a = i as f64 * 0.05;
             let o = DVec3::new(3.0 * a.cos(), 3.0 * a.sin(), 1.5 + 0.5 * (a * 0.3).sin());
-            let target = DVec3::new(0.2 + 0.6 * (a * 1.7).sin(), -0.1 + 0.6 * (a * 2.3).cos(), 0.0);
+            let target = DVec3::new(
+                0.2 + 0.6 * (a * 1.7).sin(),
+                -0.1 + 0.6 * (a * 2.3).cos(),
+                0.0,
+            );
             let d = (target - o).normalize();
             let Some(h) = m.intersect(o, d, 100.0) else {
                 continue;
@@ -515,7 +610,11 @@ mod tests {
             for k in 0..2000 {
                 let t = h.t * k as f64 / 2000.0;
                 let q = o + d * t;
-                assert!(q.z >= m.height_at(DVec2::new(q.x, q.y)) - 1e-9, "earlier crossing at {t} < {}", h.t);
+                assert!(
+                    q.z >= m.height_at(DVec2::new(q.x, q.y)) - 1e-9,
+                    "earlier crossing at {t} < {}",
+                    h.t
+                );
             }
         }
         assert!(hits > 350, "{hits}");
@@ -525,9 +624,17 @@ mod tests {
     fn mound_slope_bound_holds() {
         let m = test_mound();
         for i in 0..5041 {
-            let q = DVec2::new((i % 71) as f64 / 71.0 * 2.2 - 0.9, (i / 71) as f64 / 71.0 * 2.2 - 1.2);
+            let q = DVec2::new(
+                (i % 71) as f64 / 71.0 * 2.2 - 0.9,
+                (i / 71) as f64 / 71.0 * 2.2 - 1.2,
+            );
             let (_, g) = m.height_and_gradient(q);
-            assert!(g.length() <= m.slope_bound(), "{} > {}", g.length(), m.slope_bound());
+            assert!(
+                g.length() <= m.slope_bound(),
+                "{} > {}",
+                g.length(),
+                m.slope_bound()
+            );
             // Curvature bound: the gradient changes no faster than it allows.
             let (_, g2) = m.height_and_gradient(q + DVec2::new(1e-4, -2e-4));
             assert!((g2 - g).length() <= m.curvature_bound * 1e-4 * 5f64.sqrt() * (1.0 + 1e-6));

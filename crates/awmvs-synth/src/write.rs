@@ -34,29 +34,32 @@ pub fn depth_line(min: f64, max: f64, num: usize) -> DepthLine {
 pub fn write_scene(scene: &SynthScene, root: &Path, cfg: &SynthConfig) -> Result<(), SynthError> {
     cfg.validate()?;
     let n = scene.cameras.len();
-    if scene.images.len() != n || scene.depths.len() != n || scene.depth_ranges.len() != n || scene.pairs.len() != n {
-        return Err(SynthError::InvalidConfig {
-            field: "scene",
-            why: format!(
-                "{n} cameras but {} images, {} depth maps, {} depth ranges, {} pair entries",
-                scene.images.len(),
-                scene.depths.len(),
-                scene.depth_ranges.len(),
-                scene.pairs.len()
-            ),
-        });
+    if scene.images.len() != n
+        || scene.depths.len() != n
+        || scene.depth_ranges.len() != n
+        || scene.pairs.len() != n
+    {
+        return Err(SynthError::InconsistentScene(format!(
+            "{n} cameras but {} images, {} depth maps, {} depth ranges, {} pair entries",
+            scene.images.len(),
+            scene.depths.len(),
+            scene.depth_ranges.len(),
+            scene.pairs.len()
+        )));
     }
-    (0..n).into_par_iter().try_for_each(|i| -> Result<(), SynthError> {
-        write_png_rgb8(&mvsnet_image_path(root, i, "png"), &scene.images[i])?;
-        let r = scene.depth_ranges[i];
-        let cam = MvsCam {
-            camera: scene.cameras[i],
-            depth: depth_line(r.min(), r.max(), cfg.depth_num),
-        };
-        write_cam(&mvsnet_cam_path(root, i), &cam)?;
-        write_pfm(&mvsnet_depth_path(root, i), &scene.depths[i])?;
-        Ok(())
-    })?;
+    (0..n)
+        .into_par_iter()
+        .try_for_each(|i| -> Result<(), SynthError> {
+            write_png_rgb8(&mvsnet_image_path(root, i, "png"), &scene.images[i])?;
+            let r = scene.depth_ranges[i];
+            let cam = MvsCam {
+                camera: scene.cameras[i],
+                depth: depth_line(r.min(), r.max(), cfg.depth_num),
+            };
+            write_cam(&mvsnet_cam_path(root, i), &cam)?;
+            write_pfm(&mvsnet_depth_path(root, i), &scene.depths[i])?;
+            Ok(())
+        })?;
     let pairs = PairList {
         entries: scene
             .pairs
@@ -75,7 +78,11 @@ pub fn write_scene(scene: &SynthScene, root: &Path, cfg: &SynthConfig) -> Result
         normals: None,
         scalars: Vec::new(),
     };
-    write_ply(&root.join(GT_POINTS_FILE), &cloud, PlyFormat::BinaryLittleEndian)?;
+    write_ply(
+        &root.join(GT_POINTS_FILE),
+        &cloud,
+        PlyFormat::BinaryLittleEndian,
+    )?;
     write_text(&root.join(CONFIG_FILE), &cfg.to_toml()?)?;
     Ok(())
 }
