@@ -1,1 +1,67 @@
-fn main() {}
+//! `awmvs`: learning-based multi-view stereo, from calibrated photos to a measured point cloud.
+
+mod commands;
+mod progress;
+
+use clap::{Parser, Subcommand};
+
+/// Learning-based multi-view stereo (adaptive Wasserstein loss + offset module, D²HC-RMVSNet backbone).
+///
+/// Scenes are folders in the MVSNet layout (images/, cams/, pair.txt), the DTU training layout or
+/// BlendedMVS. Cameras follow OpenCV (x right, y down, z forward, X_cam = R X_world + t), pixel
+/// centres are at integer coordinates and depth is z-depth.
+#[derive(Debug, Parser)]
+#[command(name = "awmvs", version, propagate_version = true)]
+struct Cli {
+    /// More log output: -v for debug, -vv for trace (RUST_LOG overrides).
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
+    /// Only warnings and errors.
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Ray-trace procedural scenes with exact ground truth, in the MVSNet layout.
+    Synth(commands::synth::Args),
+    /// Validate a scene folder and print a summary; non-zero exit naming every problem.
+    Info(commands::info::Args),
+    /// Synthesize a scene and run everything awmvs can do on it; writes under one folder.
+    Demo(commands::demo::Args),
+}
+
+fn init_logging(verbose: u8, quiet: bool) {
+    let level = match (quiet, verbose) {
+        (true, _) => "warn",
+        (false, 0) => "info",
+        (false, 1) => "debug",
+        (false, _) => "trace",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.verbose, cli.quiet);
+    let result = match cli.command {
+        Command::Synth(args) => commands::synth::run(args),
+        Command::Info(args) => commands::info::run(args),
+        Command::Demo(args) => commands::demo::run(args),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,5 @@
+//! One module per subcommand; each parses its flags and calls library functions.
+
+pub mod demo;
+pub mod info;
+pub mod synth;

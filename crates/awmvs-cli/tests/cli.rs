@@ -1,0 +1,157 @@
+//! End-to-end tests of the `awmvs` binary: synth → info, readback, and clear failures.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn awmvs(args: &[&str], dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_awmvs"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("run awmvs")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "status {:?}\nstdout:\n{}\nstderr:\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn synth_then_info_succeeds_and_reads_back_identically() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = awmvs(
+        &[
+            "synth", "--out", "s", "--views", "4", "--width", "64", "--height", "48", "--seed", "3",
+        ],
+        tmp.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let o = awmvs(
+        &["info", "s", "--per-view", "--json", "info.json"],
+        tmp.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("4 views"), "{out}");
+    assert!(out.contains("64x48"), "{out}");
+    assert!(out.contains("4 GT depth maps"), "{out}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("info.json")).unwrap())
+            .unwrap();
+    assert_eq!(json["num_views"], 4);
+    assert_eq!(json["depth_ranges"].as_array().unwrap().len(), 4);
+
+    // What was written is what the generator made, bit for bit.
+    let cfg = awmvs_synth::SynthConfig::from_toml(
+        &std::fs::read_to_string(tmp.path().join("s/synth.toml")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        (cfg.num_views, cfg.width, cfg.height, cfg.seed),
+        (4, 64, 48, 3)
+    );
+    let scene = awmvs_synth::generate(&cfg).unwrap();
+    let root = tmp.path().join("s");
+    for v in 0..4 {
+        let img = awmvs_io::read_rgb8(&awmvs_io::mvsnet_image_path(&root, v, "png")).unwrap();
+        assert_eq!(img, scene.images[v]);
+        let depth = awmvs_io::read_depth_pfm(&awmvs_io::mvsnet_depth_path(&root, v)).unwrap();
+        assert_eq!(depth, scene.depths[v]);
+        let cam = awmvs_io::read_cam(
+            &awmvs_io::mvsnet_cam_path(&root, v),
+            awmvs_io::CamFormat::Mvsnet,
+        )
+        .unwrap();
+        assert_eq!(
+            cam.camera.extrinsic_rows(),
+            scene.cameras[v].extrinsic_rows()
+        );
+        assert_eq!(cam.camera.k_rows(), scene.cameras[v].k_rows());
+        let range = cam.depth.range(cfg.depth_num).unwrap();
+        assert!((range.min() - scene.depth_ranges[v].min()).abs() <= 1e-9 * range.min());
+        assert!((range.max() - scene.depth_ranges[v].max()).abs() <= 1e-9 * range.max());
+    }
+    let pairs = awmvs_io::read_pair(&awmvs_io::mvsnet_pair_path(&root)).unwrap();
+    for (v, entry) in pairs.entries.iter().enumerate() {
+        assert_eq!(entry.ref_id, v);
+        let ids: Vec<usize> = entry.sources.iter().map(|s| s.0).collect();
+        let want: Vec<usize> = scene.pairs[v].iter().map(|s| s.0).collect();
+        assert_eq!(ids, want);
+    }
+    let cloud = awmvs_io::read_ply(&root.join("gt_points.ply")).unwrap();
+    assert_eq!(cloud.positions, scene.gt_points);
+}
+
+#[test]
+fn info_names_the_broken_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = awmvs(
+        &[
+            "synth", "--out", "s", "--views", "3", "--width", "32", "--height", "24",
+        ],
+        tmp.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    // A NaN in a camera: the error names the file and the line.
+    let cam = tmp.path().join("s/cams/00000001_cam.txt");
+    let content = std::fs::read_to_string(&cam).unwrap();
+    let mut lines: Vec<String> = content.lines().map(String::from).collect();
+    lines[8] = "nan 0 0".to_string();
+    std::fs::write(&cam, lines.join("\n")).unwrap();
+    let o = awmvs(&["info", "s"], tmp.path());
+    assert!(!o.status.success(), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("00000001_cam.txt:9"), "{err}");
+
+    // A pair.txt naming a view that does not exist.
+    std::fs::write(&cam, content).unwrap();
+    std::fs::write(
+        tmp.path().join("s/pair.txt"),
+        "3\n0\n1 7 1.0\n1\n1 0 1.0\n2\n1 0 1.0\n",
+    )
+    .unwrap();
+    let o = awmvs(&["info", "s"], tmp.path());
+    assert!(!o.status.success(), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("pair.txt"), "{err}");
+
+    // Not a scene at all.
+    let o = awmvs(&["info", "nowhere"], tmp.path());
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nowhere"));
+}
+
+#[test]
+fn synth_rejects_unknown_config_fields() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("c.toml"), "num_views = 3\nbogus = 1\n").unwrap();
+    let o = awmvs(&["synth", "--out", "s", "--config", "c.toml"], tmp.path());
+    assert!(!o.status.success(), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("c.toml") && err.contains("bogus"), "{err}");
+}
+
+#[test]
+fn demo_writes_a_scene_and_pictures() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = awmvs(
+        &[
+            "demo", "--out", "d", "--views", "3", "--width", "64", "--height", "48",
+        ],
+        tmp.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    for v in 0..3 {
+        let p = tmp.path().join(format!("d/previews/gt_depth_{v:08}.png"));
+        let img = awmvs_io::read_rgb8(&p).unwrap();
+        assert_eq!(img.dims(), (64, 48));
+        // Not a blank picture: the depth varies over the view.
+        let first = img.data()[0];
+        assert!(img.data().iter().any(|px| *px != first));
+    }
+    assert!(tmp.path().join("d/scene/gt_points.ply").exists());
+}
