@@ -51,7 +51,10 @@ impl Camera {
             return Err(GeometryError::SingularIntrinsics { det });
         }
         let rtr = r.transpose() * r - DMat3::IDENTITY;
-        let orthogonality_error = rtr.to_cols_array().iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let orthogonality_error = rtr
+            .to_cols_array()
+            .iter()
+            .fold(0.0f64, |a, v| a.max(v.abs()));
         let rdet = r.determinant();
         if orthogonality_error > ROTATION_TOLERANCE || rdet <= 0.0 {
             return Err(GeometryError::NotARotation {
@@ -68,10 +71,16 @@ impl Camera {
     }
 
     /// Builds a camera from a 4x4 world-to-camera extrinsic `[R|t; 0 0 0 1]` (rows) and K (rows).
-    pub fn from_matrices(extrinsic: [[f64; 4]; 4], k: [[f64; 3]; 3]) -> Result<Self, GeometryError> {
+    pub fn from_matrices(
+        extrinsic: [[f64; 4]; 4],
+        k: [[f64; 3]; 3],
+    ) -> Result<Self, GeometryError> {
         check_finite("extrinsic", extrinsic.as_flattened())?;
         let last = extrinsic[3];
-        if last[0].abs() > 1e-9 || last[1].abs() > 1e-9 || last[2].abs() > 1e-9 || (last[3] - 1.0).abs() > 1e-9
+        if last[0].abs() > 1e-9
+            || last[1].abs() > 1e-9
+            || last[2].abs() > 1e-9
+            || (last[3] - 1.0).abs() > 1e-9
         {
             return Err(GeometryError::BadExtrinsicRow { row: last });
         }
@@ -86,7 +95,12 @@ impl Camera {
 
     /// A camera at `center` looking at `target`, with image "down" (+y) as close to
     /// `world_down` as possible. Handy for synthetic rigs and tests.
-    pub fn look_at(k: DMat3, center: DVec3, target: DVec3, world_down: DVec3) -> Result<Self, GeometryError> {
+    pub fn look_at(
+        k: DMat3,
+        center: DVec3,
+        target: DVec3,
+        world_down: DVec3,
+    ) -> Result<Self, GeometryError> {
         let z = (target - center).normalize();
         let x = world_down.cross(z).normalize();
         let y = z.cross(x);
@@ -315,7 +329,12 @@ mod tests {
         }
         // Same camera: the identity for every depth.
         let hi = plane_homography(&a, &a, 7.0);
-        assert!((hi - DMat3::IDENTITY).to_cols_array().iter().all(|v| v.abs() < 1e-12));
+        assert!(
+            (hi - DMat3::IDENTITY)
+                .to_cols_array()
+                .iter()
+                .all(|v| v.abs() < 1e-12)
+        );
     }
 
     #[test]

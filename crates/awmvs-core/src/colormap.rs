@@ -5,11 +5,16 @@ use crate::{DepthMap, Grid, RgbImage};
 /// The Turbo colour map (Mikhail, Google 2019), by its published polynomial fit.
 /// `t` is clamped to [0, 1]; 0 is dark blue (near), 1 is dark red (far).
 pub fn turbo(t: f64) -> [u8; 3] {
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let (t2, t3, t4, t5) = (t * t, t * t * t, t.powi(4), t.powi(5));
     let r = 0.13572138 + 4.61539260 * t - 42.66032258 * t2 + 132.13108234 * t3 - 152.94239396 * t4
         + 59.28637943 * t5;
-    let g = 0.09140261 + 2.19418839 * t + 4.84296658 * t2 - 14.18503333 * t3 + 4.27729857 * t4
+    let g = 0.09140261 + 2.19418839 * t + 4.84296658 * t2 - 14.18503333 * t3
+        + 4.27729857 * t4
         + 2.82956604 * t5;
     let b = 0.10667330 + 12.64194608 * t - 60.58204836 * t2 + 110.36276771 * t3 - 89.90310912 * t4
         + 27.34824973 * t5;
@@ -21,7 +26,9 @@ pub fn turbo(t: f64) -> [u8; 3] {
 /// With `range = None` the 2nd and 98th percentiles of the valid depths are used, so a few
 /// outliers do not wash out the picture.
 pub fn colorize_depth(depth: &DepthMap, range: Option<(f32, f32)>) -> RgbImage {
-    let (near, far) = range.or_else(|| percentile_range(depth)).unwrap_or((0.0, 1.0));
+    let (near, far) = range
+        .or_else(|| percentile_range(depth))
+        .unwrap_or((0.0, 1.0));
     let span = f64::from(far - near).max(f64::MIN_POSITIVE);
     depth.map(|&d| {
         if DepthMap::is_valid_depth(d) {
@@ -34,7 +41,13 @@ pub fn colorize_depth(depth: &DepthMap, range: Option<(f32, f32)>) -> RgbImage {
 
 /// Colour-maps values in [0, 1] (confidence, probability); non-finite is black.
 pub fn colorize_unit(values: &Grid<f32>) -> RgbImage {
-    values.map(|&v| if v.is_finite() { turbo(f64::from(v)) } else { [0, 0, 0] })
+    values.map(|&v| {
+        if v.is_finite() {
+            turbo(f64::from(v))
+        } else {
+            [0, 0, 0]
+        }
+    })
 }
 
 fn percentile_range(depth: &DepthMap) -> Option<(f32, f32)> {

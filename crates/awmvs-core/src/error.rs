@@ -7,7 +7,9 @@ pub enum GeometryError {
     #[error("{what} contains a non-finite value ({value})")]
     NonFinite { what: &'static str, value: f64 },
     /// The intrinsic matrix cannot be inverted (zero focal length or singular).
-    #[error("intrinsic matrix K is not invertible (det = {det:e}); expected fx, fy > 0 and K[2][2] = 1")]
+    #[error(
+        "intrinsic matrix K is not invertible (det = {det:e}); expected fx, fy > 0 and K[2][2] = 1"
+    )]
     SingularIntrinsics { det: f64 },
     /// The rotation part of the extrinsic is not a proper rotation.
     #[error(
