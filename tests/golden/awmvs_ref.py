@@ -163,9 +163,11 @@ def spacing(depths: torch.Tensor) -> torch.Tensor:
 # --------------------------------------------------------------------------------------------
 # Warping (pixel-coordinate bilinear, zeros outside, exact align_corners=True normalisation)
 # --------------------------------------------------------------------------------------------
-def project_grid(k_ref, r_ref, t_ref, k_src, r_src, t_src, depth, h, w):
+def project_grid(k_ref, r_ref, t_ref, k_src, r_src, t_src, depth, h, w, clamp=True):
     """Cameras [B,3,3] / [B,3], depth [B]. Returns (u_s, v_s, valid) [B, H, W] in the dtype of
-    the cameras (float64 in the golden data: cameras are geometry, not network tensors)."""
+    the cameras (float64 in the golden data: cameras are geometry, not network tensors).
+    Invalid samples are parked at -10 px; with `clamp`, valid ones are clamped to
+    [-10, W+10] x [-10, H+10] (still fully outside, so sampling is unchanged)."""
     dt = k_ref.dtype
     r_rel = r_src @ r_ref.transpose(1, 2)
     t_rel = t_src - (r_rel @ t_ref.unsqueeze(-1)).squeeze(-1)
@@ -178,8 +180,11 @@ def project_grid(k_ref, r_ref, t_ref, k_src, r_src, t_src, depth, h, w):
     valid = pz > PZ_EPS
     safe = torch.where(valid, pz, torch.ones_like(pz))
     # Invalid or absurdly far samples are parked at -10 px: every tap is outside, so they read 0.
-    u = torch.where(valid, p[:, 0] / safe, torch.full_like(pz, -10.0)).clamp(-10.0, w + 10.0)
-    v = torch.where(valid, p[:, 1] / safe, torch.full_like(pz, -10.0)).clamp(-10.0, h + 10.0)
+    u = torch.where(valid, p[:, 0] / safe, torch.full_like(pz, -10.0))
+    v = torch.where(valid, p[:, 1] / safe, torch.full_like(pz, -10.0))
+    if clamp:
+        u = u.clamp(-10.0, w + 10.0)
+        v = v.clamp(-10.0, h + 10.0)
     b = k_ref.shape[0]
     return u.view(b, h, w), v.view(b, h, w), valid.view(b, h, w)
 

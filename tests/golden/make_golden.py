@@ -19,7 +19,7 @@ Files (all safetensors; float32 unless noted):
   `b` (source camera turned ~60°: part of the plane is behind it, p_z <= 1e-6, and reads 0).
   Per case: `<c>.src` [1,C,H,W], `<c>.{K,R}_{ref,src}` [1,3,3] f64, `<c>.t_{ref,src}` [1,3] f64,
   `<c>.depths` [N] f64 (exact in f32), `<c>.u`, `<c>.v` [N,1,H,W] f64 (source pixel coordinates,
-  parked at -10 where invalid), `<c>.valid` [N,1,H,W] u8, `<c>.warped` [N,1,C,H,W].
+  unclamped; -10 where invalid), `<c>.valid` [N,1,H,W] u8, `<c>.warped` [N,1,C,H,W].
 * `gate.safetensors`: `input` sq [2,32,12,20] -> `output` [2,1,12,20]; weights `gatenet.*`.
 * `convlstm_cell.safetensors`: cells 0 (32->16) and 4 (32->8) of the U, one step with nonzero
   state: `cell{0,4}.{x,h,c}` -> `cell{0,4}.{h_next,c_next}`.
@@ -49,8 +49,9 @@ float64 throughout: cameras are geometry, not network tensors, and awmvs-core ke
 
 Weights: conv weights N(0, (g / sqrt(fan_in))^2), biases N(0, 0.1^2), GroupNorm gamma U(0.7, 1.3)
 and beta N(0, 0.1^2), with per-layer gains `g` chosen so that LSTM gate pre-activations and the
-offset head's raw output have std ~ 1 (not saturated) on the full-forward input; the script
-prints the std of the intermediate activations and the fraction with |pre-activation| > 3.
+offset head's raw output have std ~ 0.7-1 (non-linear, not saturated) on the full-forward input
+while float32 rounding stays >10x below the Rust tolerance (see GAINS); the script prints the
+std of the intermediate activations and the fraction with |x| > 3.
 """
 
 from __future__ import annotations
@@ -75,15 +76,20 @@ import awmvs_ref as ref  # noqa: E402
 DATA = Path(__file__).resolve().parent / "data"
 SEED = 20240607
 
-# Gains for conv weights, by key prefix (first match wins). Chosen once from the printed stats.
+# Gains for conv weights, by key prefix (first match wins), chosen from the printed stats: gate
+# pre-activations of std ~0.7 (non-linear, not saturated) while pure float32 rounding stays far
+# below the Rust tolerance. The recurrence amplifies rounding in the cost (mostly the float32
+# sampling grid) about tenfold over 8 slices; with cells at std ~1.2 and logits at std 1.3,
+# PyTorch's own float32 run drifted to 3.3e-5 from the float64 golden (Rust: 9.3e-5, too close to
+# 1e-4); with these gains it is 5.8e-6.
 GAINS = [
     ("feature.conv.", 1.0),
     ("gatenet.2.", 2.0),
-    ("cost_regularization.cell_list.0.", 2.0),
-    ("cost_regularization.cell_list.1.", 4.0),
-    ("cost_regularization.cell_list.2.", 4.0),
-    ("cost_regularization.cell_list.", 3.0),
-    ("cost_regularization.conv_0.", 6.0),
+    ("cost_regularization.cell_list.0.", 1.0),
+    ("cost_regularization.cell_list.1.", 2.5),
+    ("cost_regularization.cell_list.2.", 2.5),
+    ("cost_regularization.cell_list.", 2.0),
+    ("cost_regularization.conv_0.", 3.0),
     ("offset_head.conv0.", 2.0),
     ("offset_head.conv1.", 3.0),
     ("", 1.0),
@@ -241,9 +247,12 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--pth", help="also write DIR/checkpoint.pth (D²HC layout: {'epoch', 'model'})")
     ap.add_argument("--check", action="store_true", help="regenerate into a temp dir and compare bytes")
+    ap.add_argument("--out", help="write into this directory instead of tests/golden/data")
     args = ap.parse_args()
 
     global DATA
+    if args.out:
+        DATA = Path(args.out)
     if args.check:
         committed = DATA
         DATA = Path(tempfile.mkdtemp(prefix="golden-"))
@@ -354,8 +363,9 @@ def main():
             out = ref.sample_pixels(src.double(), u, v_, valid)
             man = ref.sample_pixels_manual(src.double(), u, v_, valid)
             assert (out - man).abs().max().item() < 1e-12, "grid_sample(align_corners=True) != pixel bilinear"
-            us.append(u)
-            vs.append(v_)
+            u_raw, v_raw, _ = ref.project_grid(*cam_r, *cam_s, torch.tensor([d], dtype=torch.float64), Hw, Ww, clamp=False)
+            us.append(u_raw)
+            vs.append(v_raw)
             vals.append(valid)
             outs.append(out)
             pz = source_depth(cam_r, cam_s, d, Hw, Ww)
@@ -395,7 +405,8 @@ def main():
         cell = m64.cost_regularization.cell_list[i]
         cin = ref.HuLstm.INPUT_DIM[i]
         hid = ref.HuLstm.HIDDEN_DIM[i]
-        x = (-(sq if cin == 32 else sq[:, :cin])).to(torch.float32) if i == 0 else torch.rand(Bp, cin, Hp, Wp, generator=gen)
+        # cell 0 reads -cost; cell 4 reads cat[deconv(h3), h0], post-ReLU and tanh-bounded: use [0, 1)
+        x = (-sq).to(torch.float32) if i == 0 else torch.rand(Bp, cin, Hp, Wp, generator=gen)
         hh = (torch.tanh(torch.randn(Bp, hid, Hp, Wp, generator=gen)) * 0.8).to(torch.float32)
         cc = (1.5 * torch.randn(Bp, hid, Hp, Wp, generator=gen)).to(torch.float32)
         with torch.no_grad():
