@@ -1,0 +1,204 @@
+//! Weights in and out: PyTorch `.pth` / safetensors state dicts with D²HC-RMVSNet's key names.
+//!
+//! PyTorch keys follow `nn.Sequential` indices (`feature.conv0_0.0.weight`, `gatenet.1.stem.2.bias`);
+//! burn paths follow our field names (`feature.conv0_0.conv.weight`, `gatenet.res.stem2.beta`).
+//! [`KEY_PREFIXES`] maps one to the other; GroupNorm `weight/bias` ↔ `gamma/beta` is done by
+//! burn-store's PyTorch adapters. Our own checkpoints are written with the PyTorch names too, so
+//! one loader reads both and PyTorch can `load_state_dict` what we save.
+
+use crate::NetError;
+use crate::model::AwmvsNet;
+use burn::store::{
+    ApplyResult, BurnToPyTorchAdapter, KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter,
+    PytorchStore, SafetensorsStore,
+};
+use std::path::{Path, PathBuf};
+
+/// `(PyTorch prefix, burn prefix)` for every layer whose path differs; all others are equal
+/// (`feature.conv`, `cost_regularization.*`, `offset_head.*`).
+pub const KEY_PREFIXES: &[(&str, &str)] = &[
+    ("feature.conv0_0.0", "feature.conv0_0.conv"),
+    ("feature.conv0_0.1", "feature.conv0_0.gn"),
+    ("feature.conv0_1.0", "feature.conv0_1.conv"),
+    ("feature.conv0_1.1", "feature.conv0_1.gn"),
+    ("feature.conv0_2.0", "feature.conv0_2.conv"),
+    ("feature.conv0_2.1", "feature.conv0_2.gn"),
+    ("feature.conv0_3.0", "feature.conv0_3.conv"),
+    ("feature.conv0_3.1", "feature.conv0_3.gn"),
+    ("feature.conv1_1.0", "feature.conv1_1.conv"),
+    ("feature.conv1_1.1", "feature.conv1_1.gn"),
+    ("feature.conv1_2.0", "feature.conv1_2.conv"),
+    ("feature.conv1_2.1", "feature.conv1_2.gn"),
+    ("feature.conv2_1.0", "feature.conv2_1.conv"),
+    ("feature.conv2_1.1", "feature.conv2_1.gn"),
+    ("feature.conv2_2.0", "feature.conv2_2.conv"),
+    ("feature.conv2_2.1", "feature.conv2_2.gn"),
+    ("gatenet.0.0", "gatenet.conv0.conv"),
+    ("gatenet.0.1", "gatenet.conv0.gn"),
+    ("gatenet.1.stem.0.0", "gatenet.res.stem0.conv"),
+    ("gatenet.1.stem.0.1", "gatenet.res.stem0.gn"),
+    ("gatenet.1.stem.1", "gatenet.res.stem1"),
+    ("gatenet.1.stem.2", "gatenet.res.stem2"),
+    ("gatenet.2", "gatenet.out"),
+];
+
+/// How to read a checkpoint.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct LoadOptions {
+    /// Key of the state dict inside a larger dict (D²HC saves `{"model": ..., "optimizer": ...}`).
+    /// `None`: the file is the state dict (a leading `model.` is still stripped).
+    pub top_level_key: Option<String>,
+    /// Accept a checkpoint without `offset_head.*` (a plain D²HC model); the head keeps its
+    /// current (random) weights.
+    pub allow_missing_offset_head: bool,
+}
+
+/// What a successful load did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LoadReport {
+    /// Burn paths that received a tensor.
+    pub applied: Vec<String>,
+    /// Burn paths left as they were (only `offset_head.*`, when allowed).
+    pub missing_allowed: Vec<String>,
+    /// Checkpoint keys the network has no use for (D²HC's unused `refine_network.*`, ...).
+    pub unused: Vec<String>,
+}
+
+fn escape(prefix: &str) -> String {
+    prefix.replace('.', r"\.")
+}
+
+fn remapper(to_burn: bool) -> Result<KeyRemapper, NetError> {
+    let mut patterns: Vec<(String, String)> = Vec::new();
+    if to_burn {
+        // DataParallel's `module.` and a flattened `model.` dict level.
+        patterns.push((r"^(model\.)?(module\.)?".into(), String::new()));
+    }
+    for (torch, burn) in KEY_PREFIXES {
+        let (from, to) = if to_burn {
+            (torch, burn)
+        } else {
+            (burn, torch)
+        };
+        patterns.push((format!("^{}\\.", escape(from)), format!("{to}.")));
+    }
+    KeyRemapper::from_patterns(patterns).map_err(|e| NetError::Checkpoint {
+        path: PathBuf::new(),
+        message: format!("bad key pattern: {e}"),
+    })
+}
+
+/// The PyTorch key of a burn parameter path (`gamma/beta` become `weight/bias` in norms).
+pub fn torch_key(burn_path: &str) -> String {
+    let mut key = burn_path.to_string();
+    for (torch, burn) in KEY_PREFIXES {
+        if let Some(rest) = burn_path.strip_prefix(&format!("{burn}.")) {
+            key = format!("{torch}.{rest}");
+            break;
+        }
+    }
+    if let Some(stem) = key.strip_suffix(".gamma") {
+        key = format!("{stem}.weight");
+    } else if let Some(stem) = key.strip_suffix(".beta") {
+        key = format!("{stem}.bias");
+    }
+    key
+}
+
+/// Every PyTorch key the network expects, with its shape (docs/network.md's table, expanded).
+pub fn expected_keys(net: &AwmvsNet) -> Vec<(String, Vec<usize>)> {
+    let mut keys: Vec<(String, Vec<usize>)> = net
+        .collect(None, None, false)
+        .into_iter()
+        .map(|t| (torch_key(&t.name), t.shape.iter().copied().collect()))
+        .collect();
+    keys.sort();
+    keys
+}
+
+fn finish(path: &Path, result: ApplyResult, options: &LoadOptions) -> Result<LoadReport, NetError> {
+    let mut missing = Vec::new();
+    let mut missing_allowed = Vec::new();
+    for (burn_path, _) in &result.missing {
+        if options.allow_missing_offset_head && burn_path.starts_with("offset_head.") {
+            missing_allowed.push(burn_path.clone());
+        } else {
+            missing.push(torch_key(burn_path));
+        }
+    }
+    let mismatched: Vec<String> = result.errors.iter().map(|e| e.to_string()).collect();
+    if !missing.is_empty() || !mismatched.is_empty() {
+        return Err(NetError::CheckpointMismatch {
+            path: path.to_path_buf(),
+            missing,
+            mismatched,
+        });
+    }
+    Ok(LoadReport {
+        applied: result.applied,
+        missing_allowed,
+        unused: result.unused,
+    })
+}
+
+fn is_safetensors(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("safetensors"))
+}
+
+impl AwmvsNet {
+    /// Loads weights from a PyTorch `.pth`/`.pt` state dict or a `.safetensors` file (by
+    /// extension) with D²HC key names, replacing the current ones.
+    ///
+    /// Missing or mis-shaped keys are an error that lists them all; unused keys are reported.
+    pub fn load_checkpoint(
+        &mut self,
+        path: &Path,
+        options: &LoadOptions,
+    ) -> Result<LoadReport, NetError> {
+        let io_err = |message: String| NetError::Checkpoint {
+            path: path.to_path_buf(),
+            message,
+        };
+        if !path.is_file() {
+            return Err(io_err("no such file".into()));
+        }
+        let result = if is_safetensors(path) {
+            let mut store = SafetensorsStore::from_file(path)
+                .remap(remapper(true)?)
+                .with_from_adapter(PyTorchToBurnAdapter)
+                .allow_partial(true)
+                .validate(false);
+            self.load_from(&mut store)
+                .map_err(|e| io_err(e.to_string()))?
+        } else {
+            let mut store = PytorchStore::from_file(path)
+                .remap(remapper(true)?)
+                .map_indices_contiguous(false)
+                .allow_partial(true)
+                .validate(false);
+            if let Some(key) = &options.top_level_key {
+                store = store.with_top_level_key(key.clone());
+            }
+            self.load_from(&mut store)
+                .map_err(|e| io_err(e.to_string()))?
+        };
+        finish(path, result, options)
+    }
+
+    /// Saves the weights as safetensors with PyTorch (D²HC) key names, f32.
+    pub fn save_safetensors(&self, path: &Path) -> Result<(), NetError> {
+        let mut store = SafetensorsStore::from_file(path)
+            .remap(remapper(false)?)
+            .with_to_adapter(BurnToPyTorchAdapter)
+            .overwrite(true)
+            .metadata("format", "awmvs-net")
+            .metadata("keys", "d2hc-pytorch");
+        self.save_into(&mut store)
+            .map_err(|e| NetError::Checkpoint {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })
+    }
+}

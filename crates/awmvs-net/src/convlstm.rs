@@ -1,0 +1,41 @@
+//! A convolutional LSTM cell (no normalisation), D²HC's `ConvLSTMCell`.
+
+use crate::layers::conv2d;
+use burn::module::Module;
+use burn::nn::conv::Conv2d;
+use burn::tensor::activation::sigmoid;
+use burn::tensor::{Device, Tensor};
+
+/// One 3x3 conv computes all four gates at once (i, f, o, g in that order), the fastest layout.
+#[derive(Module, Debug)]
+pub struct ConvLstmCell {
+    pub conv: Conv2d,
+}
+
+impl ConvLstmCell {
+    /// A cell reading `input_dim` channels with `hidden_dim` state channels.
+    pub fn new(input_dim: usize, hidden_dim: usize, device: &Device) -> Self {
+        Self {
+            conv: conv2d(input_dim + hidden_dim, 4 * hidden_dim, 3, 1, device),
+        }
+    }
+
+    /// Number of state channels.
+    pub fn hidden_dim(&self) -> usize {
+        self.conv.weight.dims()[0] / 4
+    }
+
+    /// One recurrence step: `c' = σ(f)·c + σ(i)·tanh(g)`, `h' = σ(o)·tanh(c')`.
+    ///
+    /// # Shapes
+    /// `x [N, C_in, H, W]`, `h, c [N, C_h, H, W]` → `(h', c')`, both `[N, C_h, H, W]`
+    pub fn forward(&self, x: Tensor<4>, h: Tensor<4>, c: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
+        let n = self.hidden_dim();
+        let gates = self.conv.forward(Tensor::cat(vec![x, h], 1));
+        let gate = |k: usize| gates.clone().narrow(1, k * n, n);
+        let (i, f, o, g) = (gate(0), gate(1), gate(2), gate(3));
+        let c_next = sigmoid(f) * c + sigmoid(i) * g.tanh();
+        let h_next = sigmoid(o) * c_next.clone().tanh();
+        (h_next, c_next)
+    }
+}

@@ -1,0 +1,427 @@
+//! The full network and its two forward modes over one set of weights:
+//! training (full probability and offset volumes, differentiable) and streaming inference
+//! (one pass over the slices, online softmax, memory independent of D).
+
+use crate::NetError;
+use crate::batch::{BatchDims, MvsBatch};
+use crate::cost::{CostMode, gated_cost, variance_cost};
+use crate::drenet::{DreNet, FEATURE_CHANNELS};
+use crate::gate::GateNet;
+use crate::hu_lstm::{H4_CHANNELS, HuLstm, HuLstmState};
+use crate::offset_head::{OffsetHead, OffsetRange, bound_offset};
+use crate::warp::WarpGeometry;
+use awmvs_core::{Camera, DepthSampling};
+use burn::module::Module;
+use burn::tensor::activation::softmax;
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+/// Network options. Defaults are the paper's (arXiv 2404.05181) on the D²HC backbone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetConfig {
+    /// Cost aggregation: `gated` (D²HC, default) or `variance` (MVSNet, no gate).
+    pub cost: CostMode,
+    /// Offset bound in spacing units: `symmetric_half` `[−½, ½]` (default: the class label is
+    /// the nearest plane) or `zero_to_one` `[0, 1]` (CDN).
+    pub offset_range: OffsetRange,
+    /// Whether the final depth adds the offset at the mode. `false` gives the plain argmax plane
+    /// (as D²HC) and skips the offset head in streaming inference.
+    pub use_offset: bool,
+    /// Number of depth hypotheses when training (paper: 192).
+    pub num_hypotheses_train: usize,
+    /// Number of depth hypotheses at test time (paper: 512).
+    pub num_hypotheses_test: usize,
+    /// How hypotheses are spread over the depth range: `uniform` (DTU) or `inverse_depth`.
+    pub depth_sampling: DepthSampling,
+    /// Also train on the reversed sweep order (D²HC does).
+    pub train_reversed_sweep: bool,
+}
+
+impl Default for NetConfig {
+    fn default() -> Self {
+        Self {
+            cost: CostMode::Gated,
+            offset_range: OffsetRange::SymmetricHalf,
+            use_offset: true,
+            num_hypotheses_train: 192,
+            num_hypotheses_test: 512,
+            depth_sampling: DepthSampling::Uniform,
+            train_reversed_sweep: true,
+        }
+    }
+}
+
+impl NetConfig {
+    /// Rejects values no run can use.
+    pub fn validate(&self) -> Result<(), NetError> {
+        if self.num_hypotheses_train < 2 || self.num_hypotheses_test < 2 {
+            return Err(NetError::Config(format!(
+                "num_hypotheses_train ({}) and num_hypotheses_test ({}) must be at least 2",
+                self.num_hypotheses_train, self.num_hypotheses_test
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// DRENet + gate + HU-LSTM (D²HC-RMVSNet) + the paper's offset head.
+///
+/// Field names are D²HC's state-dict prefixes (`feature`, `gatenet`, `cost_regularization`).
+#[derive(Module, Debug)]
+pub struct AwmvsNet {
+    pub feature: DreNet,
+    pub gatenet: GateNet,
+    pub cost_regularization: HuLstm,
+    pub offset_head: OffsetHead,
+    #[module(skip)]
+    pub config: NetConfig,
+}
+
+/// Everything the losses need, for all slices at once.
+#[derive(Debug, Clone)]
+pub struct TrainOutput {
+    /// `[B, D, H, W]` regularised logits (`−cost` after the HU-LSTM), in sweep order.
+    pub logits: Tensor<4>,
+    /// `[B, D, H, W]` `softmax_D(logits)`.
+    pub prob: Tensor<4>,
+    /// `[B, D, H, W]` bounded offsets in units of the local spacing (zeros if `use_offset` is off).
+    pub offset_units: Tensor<4>,
+    /// `[B, D]` hypothesis depths.
+    pub depths: Tensor<2>,
+    /// `[B, D]` local spacing.
+    pub spacing: Tensor<2>,
+    /// `[B, H, W]` `d_m + u_m·s_m` at `m = argmax_D prob`.
+    pub depth: Tensor<3>,
+    /// `[B, H, W]` `prob` at the mode.
+    pub confidence: Tensor<3>,
+    /// `[B, H, W]` soft-argmin `Σ_d prob·d`.
+    pub expectation: Tensor<3>,
+}
+
+/// Depth maps from streaming inference.
+#[derive(Debug, Clone)]
+pub struct InferOutput {
+    /// `[B, H, W]` depth at the mode plus its offset.
+    pub depth: Tensor<3>,
+    /// `[B, H, W]` probability of the mode.
+    pub confidence: Tensor<3>,
+    /// `[B, H, W]` soft-argmin expectation.
+    pub expectation: Tensor<3>,
+}
+
+/// Per-sample state shared by all slices: features and warp coefficients, computed once.
+struct Sweep {
+    dims: BatchDims,
+    /// `[B, 32, H, W]`
+    reference: Tensor<4>,
+    /// `[B·S, 32, H, W]`, source views of item b at rows `b·S .. (b+1)·S`.
+    sources: Tensor<4>,
+    geometry: WarpGeometry,
+    /// `[B·S, D]`: the hypotheses of each item repeated for its S sources.
+    pair_depths: Tensor<2>,
+}
+
+/// The online-softmax accumulators of streaming inference.
+struct OnlineSoftmax {
+    max: Tensor<3>,
+    sum: Tensor<3>,
+    weighted_depth: Tensor<3>,
+    best_depth: Tensor<3>,
+}
+
+impl OnlineSoftmax {
+    /// Starts from the first slice: `M = l`, `S = 1`, `E = d`.
+    fn new(logit: Tensor<3>, depth: Tensor<3>, refined: Tensor<3>) -> Self {
+        let sum = logit.ones_like();
+        let weighted_depth = sum.clone() * depth;
+        Self {
+            max: logit,
+            sum,
+            weighted_depth,
+            best_depth: refined,
+        }
+    }
+
+    /// Adds a slice: rescales when the max grows; the argmax moves only on a strictly greater
+    /// logit (ties keep the first slice, as `argmax`).
+    fn update(&mut self, logit: Tensor<3>, depth: Tensor<3>, refined: Tensor<3>) {
+        let better = logit.clone().greater(self.max.clone());
+        let new_max = self.max.clone().max_pair(logit.clone());
+        let rescale = (self.max.clone() - new_max.clone()).exp();
+        let e = (logit - new_max.clone()).exp();
+        self.sum = self.sum.clone() * rescale.clone() + e.clone();
+        self.weighted_depth = self.weighted_depth.clone() * rescale + e * depth;
+        self.best_depth = self.best_depth.clone().mask_where(better, refined);
+        self.max = new_max;
+    }
+
+    fn finish(self) -> InferOutput {
+        InferOutput {
+            depth: self.best_depth,
+            confidence: self.sum.clone().recip(),
+            expectation: self.weighted_depth / self.sum,
+        }
+    }
+}
+
+impl AwmvsNet {
+    /// A randomly initialised network (PyTorch's default init laws).
+    pub fn new(config: NetConfig, device: &Device) -> Result<Self, NetError> {
+        config.validate()?;
+        Ok(Self {
+            feature: DreNet::new(device),
+            gatenet: GateNet::new(FEATURE_CHANNELS, device),
+            cost_regularization: HuLstm::new(device),
+            offset_head: OffsetHead::new(device),
+            config,
+        })
+    }
+
+    /// Parameters of the D²HC backbone (everything but the offset head): 198,706.
+    pub fn backbone_params(&self) -> usize {
+        self.feature.num_params()
+            + self.gatenet.num_params()
+            + self.cost_regularization.num_params()
+    }
+
+    /// Features, warp geometry and per-pair depths of a batch.
+    ///
+    /// `per_view` runs DRENet one view at a time (lower peak memory at inference).
+    fn prepare(&self, batch: &MvsBatch, per_view: bool) -> Result<Sweep, NetError> {
+        let dims = batch.dims()?;
+        let BatchDims {
+            batch: b,
+            views: v,
+            depths: d,
+            height: h,
+            width: w,
+        } = dims;
+        let s = v - 1;
+        let c = FEATURE_CHANNELS;
+        let device = batch.images.device();
+        let (reference, sources) = if per_view {
+            let mut feats: Vec<Tensor<4>> = (0..v)
+                .map(|i| {
+                    let img = batch.images.clone().narrow(1, i, 1).reshape([b, 3, h, w]);
+                    self.feature.forward(img)
+                })
+                .collect();
+            let sources: Vec<Tensor<4>> = feats.split_off(1);
+            let reference = feats.swap_remove(0);
+            let sources = Tensor::stack::<5>(sources, 1).reshape([b * s, c, h, w]);
+            (reference, sources)
+        } else {
+            let all = self
+                .feature
+                .forward(batch.images.clone().reshape([b * v, 3, h, w]))
+                .reshape([b, v, c, h, w]);
+            let reference = all.clone().narrow(1, 0, 1).reshape([b, c, h, w]);
+            let sources = all.narrow(1, 1, s).reshape([b * s, c, h, w]);
+            (reference, sources)
+        };
+        let pairs: Vec<(&Camera, &Camera)> = batch
+            .cameras
+            .iter()
+            .flat_map(|cams| cams[1..].iter().map(move |src| (&cams[0], src)))
+            .collect();
+        let geometry = WarpGeometry::new(&pairs, h, w, &device)?;
+        let pair_depths = batch
+            .hypotheses
+            .depths
+            .clone()
+            .unsqueeze_dim::<3>(1)
+            .repeat_dim(1, s)
+            .reshape([b * s, d]);
+        Ok(Sweep {
+            dims,
+            reference,
+            sources,
+            geometry,
+            pair_depths,
+        })
+    }
+
+    /// The cost of slice `d` (before negation).
+    ///
+    /// # Shapes
+    /// → `[B, 32, H, W]`
+    fn slice_cost(&self, sweep: &Sweep, d: usize) -> Tensor<4> {
+        let BatchDims {
+            batch: b,
+            views: v,
+            height: h,
+            width: w,
+            ..
+        } = sweep.dims;
+        let n = b * (v - 1);
+        let depth = sweep.pair_depths.clone().narrow(1, d, 1).reshape([n]);
+        let warped = sweep.geometry.warp(sweep.sources.clone(), depth).reshape([
+            b,
+            v - 1,
+            FEATURE_CHANNELS,
+            h,
+            w,
+        ]);
+        match self.config.cost {
+            CostMode::Gated => gated_cost(&self.gatenet, sweep.reference.clone(), warped),
+            CostMode::Variance => variance_cost(sweep.reference.clone(), warped),
+        }
+    }
+
+    /// Training mode: logits, probabilities and offsets of all slices, with the tape kept over D.
+    ///
+    /// # Shapes
+    /// see [`TrainOutput`]; `B, D, H, W` from the batch
+    pub fn forward_train(&self, batch: &MvsBatch) -> Result<TrainOutput, NetError> {
+        let sweep = self.prepare(batch, false)?;
+        let BatchDims {
+            batch: b,
+            depths: num_d,
+            height: h,
+            width: w,
+            ..
+        } = sweep.dims;
+        let device = batch.images.device();
+        let mut state = HuLstmState::zeros(b, h, w, &device);
+        let mut logits = Vec::with_capacity(num_d);
+        let mut states = Vec::with_capacity(num_d);
+        for d in 0..num_d {
+            let cost = self.slice_cost(&sweep, d);
+            let (logit, h4) = self.cost_regularization.step(cost.neg(), &mut state);
+            logits.push(logit);
+            if self.config.use_offset {
+                states.push(h4);
+            }
+        }
+        let logits = Tensor::cat(logits, 1);
+        let prob = softmax(logits.clone(), 1);
+        let offset_units = if self.config.use_offset {
+            let raw = self.offset_head.forward(Tensor::stack(states, 2));
+            bound_offset(raw, self.config.offset_range)
+        } else {
+            Tensor::zeros([b, num_d, h, w], &device)
+        };
+        let depths = batch.hypotheses.depths.clone();
+        let spacing = batch.hypotheses.spacing.clone();
+        let depth_vol = depths.clone().reshape([b, num_d, 1, 1]);
+        let refined =
+            offset_units.clone() * spacing.clone().reshape([b, num_d, 1, 1]) + depth_vol.clone();
+        let mode = prob.clone().argmax(1);
+        let depth = refined.gather(1, mode.clone()).reshape([b, h, w]);
+        let confidence = prob.clone().gather(1, mode).reshape([b, h, w]);
+        let expectation = (prob.clone() * depth_vol).sum_dim(1).reshape([b, h, w]);
+        Ok(TrainOutput {
+            logits,
+            prob,
+            offset_units,
+            depths,
+            spacing,
+            depth,
+            confidence,
+            expectation,
+        })
+    }
+
+    /// Streaming inference: one pass over the slices with an online softmax.
+    ///
+    /// Peak memory is `O(B·H·W)` whatever D: the features of the V views, the five cells'
+    /// states and two rings of three 8-channel slices for the offset head (slice `d − 2` is
+    /// finished when slice `d` arrives).
+    ///
+    /// # Shapes
+    /// see [`InferOutput`]; `B, H, W` from the batch
+    pub fn infer_streaming(&self, batch: &MvsBatch) -> Result<InferOutput, NetError> {
+        let sweep = self.prepare(batch, true)?;
+        let BatchDims {
+            batch: b,
+            depths: num_d,
+            height: h,
+            width: w,
+            ..
+        } = sweep.dims;
+        let device = batch.images.device();
+        let mut state = HuLstmState::zeros(b, h, w, &device);
+        let depth_at = |d: usize| -> Tensor<3> {
+            batch
+                .hypotheses
+                .depths
+                .clone()
+                .narrow(1, d, 1)
+                .reshape([b, 1, 1])
+        };
+        let spacing_at = |d: usize| -> Tensor<3> {
+            batch
+                .hypotheses
+                .spacing
+                .clone()
+                .narrow(1, d, 1)
+                .reshape([b, 1, 1])
+        };
+        let mut acc: Option<OnlineSoftmax> = None;
+        let mut add = |logit: Tensor<3>, d: usize, units: Option<Tensor<3>>| {
+            let depth = depth_at(d);
+            let refined = match units {
+                Some(u) => u * spacing_at(d) + depth.clone(),
+                None => logit.zeros_like() + depth.clone(),
+            };
+            match acc.as_mut() {
+                None => acc = Some(OnlineSoftmax::new(logit, depth, refined)),
+                Some(a) => a.update(logit, depth, refined),
+            }
+        };
+
+        if !self.config.use_offset {
+            for d in 0..num_d {
+                let cost = self.slice_cost(&sweep, d);
+                let (logit, _) = self.cost_regularization.step(cost.neg(), &mut state);
+                add(logit.reshape([b, h, w]), d, None);
+            }
+        } else {
+            let zeros: Tensor<4> = Tensor::zeros([b, H4_CHANNELS, h, w], &device);
+            let or_zero = |t: &Option<Tensor<4>>| t.clone().unwrap_or_else(|| zeros.clone());
+            // Rings indexed relative to the arriving slice d: h4 at d−2, d−1; r = relu(conv0)
+            // at d−3, d−2; logits at d−2, d−1. `None` is a slice outside [0, D): zero.
+            let (mut h_m2, mut h_m1): (Option<Tensor<4>>, Option<Tensor<4>>) = (None, None);
+            let (mut r_m3, mut r_m2): (Option<Tensor<4>>, Option<Tensor<4>>) = (None, None);
+            let (mut l_m2, mut l_m1): (Option<Tensor<3>>, Option<Tensor<3>>) = (None, None);
+            for d in 0..num_d + 2 {
+                let (l_0, h_0) = if d < num_d {
+                    let cost = self.slice_cost(&sweep, d);
+                    let (logit, h4) = self.cost_regularization.step(cost.neg(), &mut state);
+                    (Some(logit.reshape([b, h, w])), Some(h4))
+                } else {
+                    (None, None)
+                };
+                // relu(conv0) at d − 1 needs h4 at d − 2, d − 1, d.
+                let r_m1 = if d >= 1 && d - 1 < num_d {
+                    Some(self.offset_head.stream_conv0(
+                        or_zero(&h_m2),
+                        or_zero(&h_m1),
+                        or_zero(&h_0),
+                    ))
+                } else {
+                    None
+                };
+                // The raw offset at d − 2 needs relu(conv0) at d − 3, d − 2, d − 1.
+                if d >= 2 {
+                    let k = d - 2;
+                    let raw = self.offset_head.stream_conv1(
+                        or_zero(&r_m3),
+                        or_zero(&r_m2),
+                        or_zero(&r_m1),
+                    );
+                    let units = bound_offset(raw, self.config.offset_range);
+                    if let Some(logit) = l_m2.take() {
+                        add(logit, k, Some(units));
+                    }
+                }
+                (h_m2, h_m1) = (h_m1, h_0);
+                (r_m3, r_m2) = (r_m2, r_m1);
+                (l_m2, l_m1) = (l_m1, l_0);
+            }
+        }
+        acc.map(OnlineSoftmax::finish)
+            .ok_or_else(|| NetError::Invalid("no depth hypotheses".into()))
+    }
+}

@@ -1,0 +1,109 @@
+//! The paper's offset head: two 3-D conv blocks on the stacked `h4` states, bounded by a tanh.
+//!
+//! No normalisation on purpose: a norm over D would make the offset of slice d depend on all
+//! slices and break streaming inference.
+
+use crate::hu_lstm::H4_CHANNELS;
+use burn::module::Module;
+use burn::nn::PaddingConfig3d;
+use burn::nn::conv::{Conv3d, Conv3dConfig};
+use burn::tensor::activation::relu;
+use burn::tensor::module::conv3d;
+use burn::tensor::ops::ConvOptions;
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+/// The range the bounded offset lives in, in units of the local hypothesis spacing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OffsetRange {
+    /// `[−½, ½]`: the CE label is the nearest plane, so the truth is within half a spacing.
+    #[default]
+    SymmetricHalf,
+    /// `[0, 1]`, as CDN (the offset only moves towards the next plane).
+    ZeroToOne,
+}
+
+impl OffsetRange {
+    /// `(lo, hi)` in spacing units.
+    pub fn bounds(self) -> (f64, f64) {
+        match self {
+            OffsetRange::SymmetricHalf => (-0.5, 0.5),
+            OffsetRange::ZeroToOne => (0.0, 1.0),
+        }
+    }
+}
+
+/// Maps a raw head output to `lo + (hi − lo)·(tanh(raw) + 1)/2`, in spacing units.
+///
+/// # Shapes
+/// any shape → the same shape
+pub fn bound_offset<const D: usize>(raw: Tensor<D>, range: OffsetRange) -> Tensor<D> {
+    let (lo, hi) = range.bounds();
+    raw.tanh()
+        .add_scalar(1.0)
+        .mul_scalar(0.5 * (hi - lo))
+        .add_scalar(lo)
+}
+
+/// `conv1(relu(conv0(s)))`, both Conv3d 3x3x3 with zero padding 1.
+#[derive(Module, Debug)]
+pub struct OffsetHead {
+    pub conv0: Conv3d,
+    pub conv1: Conv3d,
+}
+
+fn conv3x3x3(c_in: usize, c_out: usize, device: &Device) -> Conv3d {
+    Conv3dConfig::new([c_in, c_out], [3, 3, 3])
+        .with_padding(PaddingConfig3d::Explicit(1, 1, 1))
+        .init(device)
+}
+
+/// Runs a 3x3x3 conv on a window of exactly three slices, giving the middle output slice.
+fn middle_slice(conv: &Conv3d, window: Tensor<5>) -> Tensor<4> {
+    let options = ConvOptions::new([1, 1, 1], [0, 1, 1], [1, 1, 1], 1);
+    let out = conv3d(
+        window,
+        conv.weight.val(),
+        conv.bias.as_ref().map(|b| b.val()),
+        options,
+    );
+    out.squeeze_dim(2)
+}
+
+impl OffsetHead {
+    pub fn new(device: &Device) -> Self {
+        Self {
+            conv0: conv3x3x3(H4_CHANNELS, H4_CHANNELS, device),
+            conv1: conv3x3x3(H4_CHANNELS, 1, device),
+        }
+    }
+
+    /// Raw (unbounded) offsets of all slices at once (training).
+    ///
+    /// # Shapes
+    /// `states [B, 8, D, H, W] → raw [B, D, H, W]`
+    pub fn forward(&self, states: Tensor<5>) -> Tensor<4> {
+        let x = relu(self.conv0.forward(states));
+        self.conv1.forward(x).squeeze_dim(1)
+    }
+
+    /// First block on one window of `h4` slices `d−1, d, d+1` (zeros outside `[0, D)`).
+    ///
+    /// # Shapes
+    /// three `[B, 8, H, W]` → `relu(conv0)` at slice d, `[B, 8, H, W]`
+    pub fn stream_conv0(&self, prev: Tensor<4>, cur: Tensor<4>, next: Tensor<4>) -> Tensor<4> {
+        relu(middle_slice(
+            &self.conv0,
+            Tensor::stack(vec![prev, cur, next], 2),
+        ))
+    }
+
+    /// Second block on three first-block outputs `d−1, d, d+1` (zeros outside `[0, D)`).
+    ///
+    /// # Shapes
+    /// three `[B, 8, H, W]` → raw offset of slice d, `[B, H, W]`
+    pub fn stream_conv1(&self, prev: Tensor<4>, cur: Tensor<4>, next: Tensor<4>) -> Tensor<3> {
+        middle_slice(&self.conv1, Tensor::stack(vec![prev, cur, next], 2)).squeeze_dim(1)
+    }
+}
