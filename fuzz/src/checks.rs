@@ -27,10 +27,18 @@ pub fn check_cam(data: &[u8]) -> bool {
             Ok(b) => b,
             Err(e) => panic!("{format:?}: cannot read back what format_cam wrote: {e}\n{written}"),
         };
-        assert_eq!(cam_bits(&back), cam_bits(&cam), "{format:?}: round trip changed\n{written}");
+        assert_eq!(
+            cam_bits(&back),
+            cam_bits(&cam),
+            "{format:?}: round trip changed\n{written}"
+        );
         assert_eq!(back, cam, "{format:?}: round trip changed\n{written}");
         // Writing is deterministic: the second text is the first.
-        assert_eq!(format_cam(&back), written, "{format:?}: format_cam not idempotent");
+        assert_eq!(
+            format_cam(&back),
+            written,
+            "{format:?}: format_cam not idempotent"
+        );
         parsed = true;
     }
     parsed
@@ -44,15 +52,29 @@ fn cam_bits(cam: &MvsCam) -> Vec<u64> {
         .iter()
         .map(|x| x.to_bits())
         .collect();
-    v.extend(cam.camera.k_rows().as_flattened().iter().map(|x| x.to_bits()));
+    v.extend(
+        cam.camera
+            .k_rows()
+            .as_flattened()
+            .iter()
+            .map(|x| x.to_bits()),
+    );
     match cam.depth {
-        DepthLine::MinInterval { min, interval } => v.extend([0, min.to_bits(), interval.to_bits()]),
+        DepthLine::MinInterval { min, interval } => {
+            v.extend([0, min.to_bits(), interval.to_bits()])
+        }
         DepthLine::Full {
             min,
             interval,
             num,
             max,
-        } => v.extend([1, min.to_bits(), interval.to_bits(), num as u64, max.to_bits()]),
+        } => v.extend([
+            1,
+            min.to_bits(),
+            interval.to_bits(),
+            num as u64,
+            max.to_bits(),
+        ]),
         DepthLine::MinMax { min, max } => v.extend([2, min.to_bits(), max.to_bits()]),
     }
     v
@@ -75,7 +97,12 @@ pub fn check_pair(data: &[u8]) -> bool {
     let bits = |p: &awmvs_io::PairList| -> Vec<(usize, Vec<(usize, u64)>)> {
         p.entries
             .iter()
-            .map(|e| (e.ref_id, e.sources.iter().map(|&(i, s)| (i, s.to_bits())).collect()))
+            .map(|e| {
+                (
+                    e.ref_id,
+                    e.sources.iter().map(|&(i, s)| (i, s.to_bits())).collect(),
+                )
+            })
             .collect()
     };
     assert_eq!(bits(&back), bits(&pairs), "round trip changed\n{written}");
@@ -93,11 +120,25 @@ pub fn check_pfm(data: &[u8]) -> bool {
         let bytes = encode_pfm(&img, big_endian);
         let back = match parse_pfm(&bytes) {
             Ok(b) => b,
-            Err(e) => panic!("big_endian={big_endian}: cannot read back what encode_pfm wrote: {e}"),
+            Err(e) => {
+                panic!("big_endian={big_endian}: cannot read back what encode_pfm wrote: {e}")
+            }
         };
-        assert_eq!(back.dims(), img.dims(), "big_endian={big_endian}: dims changed");
-        assert_eq!(pfm_bits(&back), pfm_bits(&img), "big_endian={big_endian}: data changed");
-        assert_eq!(encode_pfm(&back, big_endian), bytes, "encode_pfm not idempotent");
+        assert_eq!(
+            back.dims(),
+            img.dims(),
+            "big_endian={big_endian}: dims changed"
+        );
+        assert_eq!(
+            pfm_bits(&back),
+            pfm_bits(&img),
+            "big_endian={big_endian}: data changed"
+        );
+        assert_eq!(
+            encode_pfm(&back, big_endian),
+            bytes,
+            "encode_pfm not idempotent"
+        );
     }
     true
 }
@@ -133,25 +174,47 @@ pub fn check_ply(data: &[u8]) -> bool {
         if let Err(m) = back.check() {
             panic!("{format:?}: encode_ply wrote a cloud that PointCloud::check refuses: {m}");
         }
-        assert_eq!(ply_values(&back), ply_values(&cloud), "{format:?}: values changed");
+        assert_eq!(
+            ply_values(&back),
+            ply_values(&cloud),
+            "{format:?}: values changed"
+        );
         if names_valid {
-            assert_eq!(ply_names(&back), ply_names(&cloud), "{format:?}: scalar names changed");
+            assert_eq!(
+                ply_names(&back),
+                ply_names(&cloud),
+                "{format:?}: scalar names changed"
+            );
         }
         // A second trip is exact, names included.
         let again = match parse_ply(&encode_ply(&back, format)) {
             Ok(b) => b,
             Err(e) => panic!("{format:?}: second round trip failed: {e}"),
         };
-        assert_eq!(ply_values(&again), ply_values(&back), "{format:?}: second trip values");
-        assert_eq!(ply_names(&again), ply_names(&back), "{format:?}: second trip names");
+        assert_eq!(
+            ply_values(&again),
+            ply_values(&back),
+            "{format:?}: second trip values"
+        );
+        assert_eq!(
+            ply_names(&again),
+            ply_names(&back),
+            "{format:?}: second trip names"
+        );
     }
     true
 }
 
 fn check_ply_consistent(cloud: &PointCloud, what: &str) {
     let n = cloud.positions.len();
-    assert!(cloud.colors.as_ref().is_none_or(|c| c.len() == n), "{what}: colour count");
-    assert!(cloud.normals.as_ref().is_none_or(|c| c.len() == n), "{what}: normal count");
+    assert!(
+        cloud.colors.as_ref().is_none_or(|c| c.len() == n),
+        "{what}: colour count"
+    );
+    assert!(
+        cloud.normals.as_ref().is_none_or(|c| c.len() == n),
+        "{what}: normal count"
+    );
     for (name, v) in &cloud.scalars {
         assert_eq!(v.len(), n, "{what}: scalar '{name}' count");
     }
