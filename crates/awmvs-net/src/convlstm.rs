@@ -1,6 +1,6 @@
 //! A convolutional LSTM cell (no normalisation), D²HC's `ConvLSTMCell`.
 
-use crate::layers::conv2d;
+use crate::layers::{conv2d, tanh};
 use burn::module::Module;
 use burn::nn::conv::Conv2d;
 use burn::tensor::activation::sigmoid;
@@ -34,8 +34,8 @@ impl ConvLstmCell {
         let gates = self.conv.forward(Tensor::cat(vec![x, h], 1));
         let gate = |k: usize| gates.clone().narrow(1, k * n, n);
         let (i, f, o, g) = (gate(0), gate(1), gate(2), gate(3));
-        let c_next = sigmoid(f) * c + sigmoid(i) * g.tanh();
-        let h_next = sigmoid(o) * c_next.clone().tanh();
+        let c_next = sigmoid(f) * c + sigmoid(i) * tanh(g);
+        let h_next = sigmoid(o) * tanh(c_next.clone());
         (h_next, c_next)
     }
 }

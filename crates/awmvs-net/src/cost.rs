@@ -1,4 +1,7 @@
 //! Matching cost of one depth slice from the reference features and the warped source features.
+//!
+//! Sources are added one at a time ([`CostAccumulator`]), so that only one warped source map is
+//! alive at once: at full resolution that is what bounds inference memory.
 
 use crate::gate::GateNet;
 use burn::tensor::Tensor;
@@ -15,22 +18,101 @@ pub enum CostMode {
     Variance,
 }
 
-/// The gated cost: squared differences weighted by `1 + gate`, averaged over source views.
+/// The gated term of one source view: `(1 + gate(sq))·sq` with `sq = (warped − ref)²`.
 ///
-/// All `B·S` gate evaluations run as one batch.
+/// # Shapes
+/// `reference [B, C, H, W]`, `warped [B, C, H, W]` → `[B, C, H, W]`
+pub fn gated_term(gate: &GateNet, reference: Tensor<4>, warped: Tensor<4>) -> Tensor<4> {
+    let diff = warped - reference;
+    let sq = diff.clone() * diff;
+    let weight = gate.forward(sq.clone());
+    sq * weight.add_scalar(1.0)
+}
+
+/// Sums the per-source contributions of one slice.
+pub struct CostAccumulator<'a> {
+    mode: CostMode,
+    gate: &'a GateNet,
+    reference: Tensor<4>,
+    sum: Option<Tensor<4>>,
+    sum_sq: Option<Tensor<4>>,
+    sources: usize,
+}
+
+fn add_to(acc: &mut Option<Tensor<4>>, x: Tensor<4>) {
+    *acc = Some(match acc.take() {
+        Some(a) => a + x,
+        None => x,
+    });
+}
+
+impl<'a> CostAccumulator<'a> {
+    /// An empty sum for the reference features `[B, C, H, W]`.
+    pub fn new(mode: CostMode, gate: &'a GateNet, reference: Tensor<4>) -> Self {
+        Self {
+            mode,
+            gate,
+            reference,
+            sum: None,
+            sum_sq: None,
+            sources: 0,
+        }
+    }
+
+    /// Adds one warped source view.
+    ///
+    /// # Shapes
+    /// `warped [B, C, H, W]`
+    pub fn add(&mut self, warped: Tensor<4>) {
+        self.sources += 1;
+        match self.mode {
+            CostMode::Gated => {
+                let term = gated_term(self.gate, self.reference.clone(), warped);
+                add_to(&mut self.sum, term);
+            }
+            CostMode::Variance => {
+                add_to(&mut self.sum_sq, warped.clone() * warped.clone());
+                add_to(&mut self.sum, warped);
+            }
+        }
+    }
+
+    /// The cost: gated mean over sources, or the variance over the reference and sources.
+    /// With no source added, a zero cost.
+    ///
+    /// # Shapes
+    /// → `[B, C, H, W]`
+    pub fn finish(self) -> Tensor<4> {
+        let reference = self.reference;
+        let Some(sum) = self.sum else {
+            return reference.zeros_like();
+        };
+        match self.mode {
+            CostMode::Gated => sum.div_scalar(self.sources as f64),
+            CostMode::Variance => {
+                let views = (self.sources + 1) as f64;
+                let sum_sq = match self.sum_sq {
+                    Some(s) => s + reference.clone() * reference.clone(),
+                    None => reference.clone() * reference.clone(),
+                };
+                let mean = (sum + reference).div_scalar(views);
+                sum_sq.div_scalar(views) - mean.clone() * mean
+            }
+        }
+    }
+}
+
+/// The gated cost: squared differences weighted by `1 + gate`, averaged over source views.
 ///
 /// # Shapes
 /// `reference [B, C, H, W]`, `warped [B, S, C, H, W]` → `[B, C, H, W]`
 pub fn gated_cost(gate: &GateNet, reference: Tensor<4>, warped: Tensor<5>) -> Tensor<4> {
     let [b, s, c, h, w] = warped.dims();
-    let diff = warped - reference.unsqueeze_dim::<5>(1);
-    let sq = diff.clone() * diff;
-    let weight = gate.forward(sq.clone().reshape([b * s, c, h, w]));
-    let weighted = sq * weight.reshape([b, s, 1, h, w]).add_scalar(1.0);
-    weighted
-        .sum_dim(1)
-        .div_scalar(s as f64)
-        .reshape([b, c, h, w])
+    let mut acc = CostAccumulator::new(CostMode::Gated, gate, reference);
+    for i in 0..s {
+        acc.add(warped.clone().narrow(1, i, 1).reshape([b, c, h, w]));
+    }
+    acc.finish()
 }
 
 /// The variance cost `mean_v(f²) − mean_v(f)²` over the reference and all warped sources.

@@ -4,7 +4,7 @@
 
 use crate::NetError;
 use crate::batch::{BatchDims, MvsBatch};
-use crate::cost::{CostMode, gated_cost, variance_cost};
+use crate::cost::{CostAccumulator, CostMode};
 use crate::drenet::{DreNet, FEATURE_CHANNELS};
 use crate::gate::GateNet;
 use crate::hu_lstm::{H4_CHANNELS, HuLstm, HuLstmState};
@@ -115,11 +115,10 @@ struct Sweep {
     dims: BatchDims,
     /// `[B, 32, H, W]`
     reference: Tensor<4>,
-    /// `[B·S, 32, H, W]`, source views of item b at rows `b·S .. (b+1)·S`.
-    sources: Tensor<4>,
-    geometry: WarpGeometry,
-    /// `[B·S, D]`: the hypotheses of each item repeated for its S sources.
-    pair_depths: Tensor<2>,
+    /// One `[B, 32, H, W]` map per source view.
+    sources: Vec<Tensor<4>>,
+    /// One geometry (B pairs: each item's reference and that source) per source view.
+    geometry: Vec<WarpGeometry>,
 }
 
 /// The online-softmax accumulators of streaming inference.
@@ -132,6 +131,9 @@ struct OnlineSoftmax {
 
 impl OnlineSoftmax {
     /// Starts from the first slice: `M = l`, `S = 1`, `E = d`.
+    ///
+    /// # Shapes
+    /// `logit [B, H, W]`, `depth [B, 1, 1]`, `refined [B, H, W]` (`d + u·s`)
     fn new(logit: Tensor<3>, depth: Tensor<3>, refined: Tensor<3>) -> Self {
         let sum = logit.ones_like();
         let weighted_depth = sum.clone() * depth;
@@ -145,6 +147,9 @@ impl OnlineSoftmax {
 
     /// Adds a slice: rescales when the max grows; the argmax moves only on a strictly greater
     /// logit (ties keep the first slice, as `argmax`).
+    ///
+    /// # Shapes
+    /// `logit [B, H, W]`, `depth [B, 1, 1]`, `refined [B, H, W]`
     fn update(&mut self, logit: Tensor<3>, depth: Tensor<3>, refined: Tensor<3>) {
         let better = logit.clone().greater(self.max.clone());
         let new_max = self.max.clone().max_pair(logit.clone());
@@ -156,6 +161,10 @@ impl OnlineSoftmax {
         self.max = new_max;
     }
 
+    /// `confidence = 1/S` (the mode has `l = M`), `expectation = E/S`.
+    ///
+    /// # Shapes
+    /// → three `[B, H, W]`
     fn finish(self) -> InferOutput {
         InferOutput {
             depth: self.best_depth,
@@ -185,91 +194,72 @@ impl AwmvsNet {
             + self.cost_regularization.num_params()
     }
 
-    /// Features, warp geometry and per-pair depths of a batch.
+    /// Features and warp geometry of a batch.
     ///
-    /// `per_view` runs DRENet one view at a time (lower peak memory at inference).
+    /// `per_view` runs DRENet one view at a time (lower peak memory at inference); otherwise
+    /// all `B·V` images go through in one call.
     fn prepare(&self, batch: &MvsBatch, per_view: bool) -> Result<Sweep, NetError> {
         let dims = batch.dims()?;
-        let BatchDims {
-            batch: b,
-            views: v,
-            depths: d,
-            height: h,
-            width: w,
-        } = dims;
-        let s = v - 1;
-        let c = FEATURE_CHANNELS;
-        let device = batch.images.device();
-        let (reference, sources) = if per_view {
-            let mut feats: Vec<Tensor<4>> = (0..v)
-                .map(|i| {
-                    let img = batch.images.clone().narrow(1, i, 1).reshape([b, 3, h, w]);
-                    self.feature.forward(img)
-                })
-                .collect();
-            let sources: Vec<Tensor<4>> = feats.split_off(1);
-            let reference = feats.swap_remove(0);
-            let sources = Tensor::stack::<5>(sources, 1).reshape([b * s, c, h, w]);
-            (reference, sources)
-        } else {
-            let all = self
-                .feature
-                .forward(batch.images.clone().reshape([b * v, 3, h, w]))
-                .reshape([b, v, c, h, w]);
-            let reference = all.clone().narrow(1, 0, 1).reshape([b, c, h, w]);
-            let sources = all.narrow(1, 1, s).reshape([b * s, c, h, w]);
-            (reference, sources)
-        };
-        let pairs: Vec<(&Camera, &Camera)> = batch
-            .cameras
-            .iter()
-            .flat_map(|cams| cams[1..].iter().map(move |src| (&cams[0], src)))
-            .collect();
-        let geometry = WarpGeometry::new(&pairs, h, w, &device)?;
-        let pair_depths = batch
-            .hypotheses
-            .depths
-            .clone()
-            .unsqueeze_dim::<3>(1)
-            .repeat_dim(1, s)
-            .reshape([b * s, d]);
-        Ok(Sweep {
-            dims,
-            reference,
-            sources,
-            geometry,
-            pair_depths,
-        })
-    }
-
-    /// The cost of slice `d` (before negation).
-    ///
-    /// # Shapes
-    /// → `[B, 32, H, W]`
-    fn slice_cost(&self, sweep: &Sweep, d: usize) -> Tensor<4> {
         let BatchDims {
             batch: b,
             views: v,
             height: h,
             width: w,
             ..
-        } = sweep.dims;
-        let n = b * (v - 1);
-        let depth = sweep.pair_depths.clone().narrow(1, d, 1).reshape([n]);
-        let warped = sweep.geometry.warp(sweep.sources.clone(), depth).reshape([
-            b,
-            v - 1,
-            FEATURE_CHANNELS,
-            h,
-            w,
-        ]);
-        match self.config.cost {
-            CostMode::Gated => gated_cost(&self.gatenet, sweep.reference.clone(), warped),
-            CostMode::Variance => variance_cost(sweep.reference.clone(), warped),
+        } = dims;
+        let c = FEATURE_CHANNELS;
+        let device = batch.images.device();
+        let view =
+            |t: &Tensor<5>, i: usize, ch: usize| t.clone().narrow(1, i, 1).reshape([b, ch, h, w]);
+        let mut feats: Vec<Tensor<4>> = if per_view {
+            (0..v)
+                .map(|i| self.feature.forward(view(&batch.images, i, 3)))
+                .collect()
+        } else {
+            let all = self
+                .feature
+                .forward(batch.images.clone().reshape([b * v, 3, h, w]))
+                .reshape([b, v, c, h, w]);
+            (0..v).map(|i| view(&all, i, c)).collect()
+        };
+        let sources = feats.split_off(1);
+        let reference = feats.swap_remove(0);
+        let geometry = (1..v)
+            .map(|i| {
+                let pairs: Vec<(&Camera, &Camera)> = batch
+                    .cameras
+                    .iter()
+                    .map(|cams| (&cams[0], &cams[i]))
+                    .collect();
+                WarpGeometry::new(&pairs, h, w, &device)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Sweep {
+            dims,
+            reference,
+            sources,
+            geometry,
+        })
+    }
+
+    /// The cost of slice `d` (before negation), adding one source view at a time.
+    ///
+    /// # Shapes
+    /// `depths [B, D]` → `[B, 32, H, W]`
+    fn slice_cost(&self, sweep: &Sweep, depths: &Tensor<2>, d: usize) -> Tensor<4> {
+        let depth = depths.clone().narrow(1, d, 1).reshape([sweep.dims.batch]);
+        let mut acc =
+            CostAccumulator::new(self.config.cost, &self.gatenet, sweep.reference.clone());
+        for (src, geometry) in sweep.sources.iter().zip(&sweep.geometry) {
+            acc.add(geometry.warp(src.clone(), depth.clone()));
         }
+        acc.finish()
     }
 
     /// Training mode: logits, probabilities and offsets of all slices, with the tape kept over D.
+    ///
+    /// Run it on an autodiff device to train; `Device::flex().autodiff().gradient_checkpointing()`
+    /// makes burn recompute memory-bound activations in the backward pass instead of keeping them.
     ///
     /// # Shapes
     /// see [`TrainOutput`]; `B, D, H, W` from the batch
@@ -287,7 +277,7 @@ impl AwmvsNet {
         let mut logits = Vec::with_capacity(num_d);
         let mut states = Vec::with_capacity(num_d);
         for d in 0..num_d {
-            let cost = self.slice_cost(&sweep, d);
+            let cost = self.slice_cost(&sweep, &batch.hypotheses.depths, d);
             let (logit, h4) = self.cost_regularization.step(cost.neg(), &mut state);
             logits.push(logit);
             if self.config.use_offset {
@@ -373,7 +363,7 @@ impl AwmvsNet {
 
         if !self.config.use_offset {
             for d in 0..num_d {
-                let cost = self.slice_cost(&sweep, d);
+                let cost = self.slice_cost(&sweep, &batch.hypotheses.depths, d);
                 let (logit, _) = self.cost_regularization.step(cost.neg(), &mut state);
                 add(logit.reshape([b, h, w]), d, None);
             }
@@ -387,7 +377,7 @@ impl AwmvsNet {
             let (mut l_m2, mut l_m1): (Option<Tensor<3>>, Option<Tensor<3>>) = (None, None);
             for d in 0..num_d + 2 {
                 let (l_0, h_0) = if d < num_d {
-                    let cost = self.slice_cost(&sweep, d);
+                    let cost = self.slice_cost(&sweep, &batch.hypotheses.depths, d);
                     let (logit, h4) = self.cost_regularization.step(cost.neg(), &mut state);
                     (Some(logit.reshape([b, h, w])), Some(h4))
                 } else {

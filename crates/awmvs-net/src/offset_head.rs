@@ -7,7 +7,7 @@ use crate::hu_lstm::H4_CHANNELS;
 use burn::module::Module;
 use burn::nn::PaddingConfig3d;
 use burn::nn::conv::{Conv3d, Conv3dConfig};
-use burn::tensor::activation::relu;
+use burn::tensor::activation::{relu, sigmoid};
 use burn::tensor::module::conv3d;
 use burn::tensor::ops::ConvOptions;
 use burn::tensor::{Device, Tensor};
@@ -36,13 +36,14 @@ impl OffsetRange {
 
 /// Maps a raw head output to `lo + (hi − lo)·(tanh(raw) + 1)/2`, in spacing units.
 ///
+/// Computed as `lo + (hi − lo)·σ(2·raw)`, the same function in fewer, faster ops.
+///
 /// # Shapes
 /// any shape → the same shape
 pub fn bound_offset<const D: usize>(raw: Tensor<D>, range: OffsetRange) -> Tensor<D> {
     let (lo, hi) = range.bounds();
-    raw.tanh()
-        .add_scalar(1.0)
-        .mul_scalar(0.5 * (hi - lo))
+    sigmoid(raw.mul_scalar(2.0))
+        .mul_scalar(hi - lo)
         .add_scalar(lo)
 }
 

@@ -51,9 +51,9 @@ impl ProjectionRays {
     }
 
     /// Source pixel `(u_s, v_s)` of reference pixel index `i` (row-major) at depth `depth`;
-    /// `None` if the point is not in front of the source camera.
+    /// `None` if the point is not in front of the source camera (or `i` is out of range).
     pub fn project(&self, i: usize, depth: f64) -> Option<[f64; 2]> {
-        let p = self.a[i] * depth + self.b;
+        let p = *self.a.get(i)? * depth + self.b;
         (p.z > MIN_SOURCE_DEPTH).then(|| [p.x / p.z, p.y / p.z])
     }
 }

@@ -10,9 +10,23 @@ fn nonzero(t: Option<Tensor<4>>) -> bool {
     t.is_some_and(|g| host(g).iter().any(|v| *v != 0.0 && v.is_finite()))
 }
 
+/// One test only: the seeded RNG is global, so parallel tests in this binary would interleave.
 #[test]
-fn a_loss_on_prob_and_offset_reaches_every_block() {
-    let device = Device::flex().autodiff();
+fn every_block_gets_a_gradient_and_checkpointing_gives_the_same() {
+    let plain = check_gradients(Device::flex().autodiff());
+    let again = check_gradients(Device::flex().autodiff());
+    let checkpointed = check_gradients(Device::flex().autodiff().gradient_checkpointing());
+    let scale = plain.iter().fold(0.0f32, |a, v| a.max(v.abs()));
+    let rerun = common::max_abs_diff(&plain, &again);
+    let diff = common::max_abs_diff(&plain, &checkpointed);
+    assert!(
+        diff <= 1e-5 * scale,
+        "gradients differ by {diff} (max |grad| {scale}, rerun diff {rerun})"
+    );
+}
+
+/// Runs a loss through every output and returns the gradient of the first DRENet conv.
+fn check_gradients(device: Device) -> Vec<f32> {
     device.seed(11);
     let net = AwmvsNet::new(NetConfig::default(), &device).unwrap();
     let batch = random_batch(1, 3, 8, 12, 4, &device);
@@ -56,4 +70,5 @@ fn a_loss_on_prob_and_offset_reaches_every_block() {
             .is_some_and(|g| host(g).iter().any(|v| *v != 0.0)),
         "offset head"
     );
+    host(net.feature.conv0_0.conv.weight.grad(&grads).unwrap())
 }
