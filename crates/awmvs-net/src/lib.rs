@@ -15,6 +15,7 @@ pub mod error;
 pub mod gate;
 pub mod hu_lstm;
 pub mod layers;
+pub mod loss;
 pub mod model;
 pub mod offset_head;
 pub mod warp;
