@@ -150,7 +150,7 @@ pub struct LossOutput {
     /// The unweighted terms, averaged as the total (`total = Σ weight · part`), read back for
     /// logging: `l1`; `ce`; `ce` and `offset_l1`; `wasserstein`; `wasserstein` and `ce`.
     pub parts: Vec<(&'static str, f64)>,
-    /// Valid pixels over the batch.
+    /// Valid pixels over the batch (counted per image in f32: exact below 2^24 pixels an image).
     pub num_valid: usize,
     /// Images with at least one valid pixel (the batch mean is over these).
     pub num_valid_images: usize,
@@ -348,7 +348,9 @@ pub struct LossMap {
 /// A loss before averaging: its terms per pixel and the GT target.
 #[derive(Debug, Clone)]
 pub struct LossMaps {
+    /// Validity, nearest plane and spacing of every pixel.
     pub target: GtTarget,
+    /// The weighted terms (one, or two for `ce_offset` and `adaptive_wasserstein`).
     pub terms: Vec<LossMap>,
 }
 
