@@ -21,6 +21,10 @@ estimates (marked `est`, about a minute). The full mode then runs every shape wh
 the limits (10 min, --max-rss-gb) for real, up to 3 times (median), and lists the others as
 skipped with their estimates. Timings use the threads torch sees (torch.get_num_threads()); the
 machine may be shared, so the load average is printed.
+
+`--json FILE` also writes the results keyed as `awmvs bench net --json` (e.g.
+`train_160x128_d48_v3`), for `awmvs bench net --baseline FILE` (see benches/compare_net.sh):
+ms, rss_mb (MiB), how ("run": measured, median of `reps`; "est": estimate, `note` says why).
 """
 
 from __future__ import annotations
@@ -156,6 +160,7 @@ def main():
     ap.add_argument("--threads", type=int, default=0,
                     help="torch intra-op threads (default: one per core). On a loaded machine 1 is far "
                          "more stable: OpenMP threads spin-wait for a descheduled partner")
+    ap.add_argument("--json", metavar="FILE", help="also write the results as JSON (keys as awmvs bench net --json)")
     ap.add_argument("--one", nargs=6, metavar=("KIND", "H", "W", "V", "DS", "REPS"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     global THREADS
@@ -177,14 +182,16 @@ def main():
         for d in (128, 512):
             shapes.append(("infer", h, w, d, args.infer_views))
 
+    load_start = os.getloadavg()[0]
     print(f"PyTorch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} cores, "
-          f"load average {os.getloadavg()[0]:.1f}; {'quick (estimates only)' if args.quick else 'full'} mode")
+          f"load average {load_start:.1f}; {'quick (estimates only)' if args.quick else 'full'} mode")
     if os.getloadavg()[0] > 0.5 and torch.get_num_threads() > 1:
         print("warning: the machine is busy; with several threads a descheduled OpenMP thread stalls "
               "the others, so timings can be several times too slow (try --threads 1)")
     t_start = time.perf_counter()
     probes = {}
     rows = []
+    results = {}
     for kind, h, w, d, v in shapes:
         key = (kind, v)
         if key not in probes:
@@ -198,6 +205,7 @@ def main():
         est = pr.estimate(h, w, d)
         ms, rss = est["time"] * 1e3, est["rss_mb"]
         note = f"est from D={pr.k1},{pr.k2} at {pr.where}"
+        how, reps = "est", None
         if not args.quick:
             if est["time"] > LIMIT_S:
                 note = f"skipped: est {est['time']:.0f} s > {LIMIT_S:.0f} s"
@@ -212,7 +220,11 @@ def main():
                     ms = statistics.median(r["runs"][0]["times"]) * 1e3
                     rss = r["runs"][0]["rss_mb"]
                     note = f"measured, median of {reps}"
+                    how = "run"
         rows.append((kind, f"{w}x{h}", d, v, ms, rss, est["per_slice"] * 1e3, note))
+        results[f"{kind}_{w}x{h}_d{d}_v{v}"] = dict(
+            kind=kind, width=w, height=h, d=d, v=v, ms=ms, rss_mb=rss, how=how, reps=reps, note=note,
+            per_slice_ms=est["per_slice"] * 1e3)
         print(f"  {kind:<5} {w}x{h} D={d:<3} V={v}: {ms / 1e3:8.2f} s  ({note})", flush=True)
 
     print()
@@ -221,6 +233,12 @@ def main():
     for kind, size, d, v, ms, rss, per, note in rows:
         print(f"| {kind} | {size} | {d} | {v} | {ms:.0f} | {rss:.0f} | {per:.1f} | {note} |")
     print(f"\nbench wall time {time.perf_counter() - t_start:.0f} s, load average {os.getloadavg()[0]:.1f}")
+    if args.json:
+        report = dict(tool="pytorch", version=torch.__version__, mode="quick" if args.quick else "full",
+                      device="cpu", threads=torch.get_num_threads(), load_avg_start=load_start,
+                      load_avg_end=os.getloadavg()[0], cases=results)
+        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+        print(f"wrote {args.json}")
 
 
 if __name__ == "__main__":

@@ -31,6 +31,8 @@ enum Command {
     Info(commands::info::Args),
     /// Synthesize a scene and run everything awmvs can do on it; writes under one folder.
     Demo(commands::demo::Args),
+    /// Benchmarks: `bench net` times the network (training and streaming inference, peak RSS).
+    Bench(commands::bench::Args),
 }
 
 fn init_logging(verbose: u8, quiet: bool) {
@@ -56,6 +58,7 @@ fn main() -> std::process::ExitCode {
         Command::Synth(args) => commands::synth::run(args),
         Command::Info(args) => commands::info::run(args),
         Command::Demo(args) => commands::demo::run(args),
+        Command::Bench(args) => commands::bench::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
