@@ -1,0 +1,231 @@
+//! The folder `awmvs fuse OUT` reads (what `awmvs predict` writes) and the files it writes.
+//! See the crate docs for the layout.
+
+use crate::config::{CONFIG_FILE, FusionConfig, PlyEncoding};
+use crate::fuse::{FusionResult, FusionView, MASK_FINAL, MASK_GEO, MASK_PHOTO};
+use crate::FusionError;
+use awmvs_core::Grid;
+use awmvs_io::{
+    CamFormat, IoError, PlyFormat, read_cam, read_depth_pfm, read_pair, read_rgb8, write_atomic,
+    write_png_gray8, write_ply,
+};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// `OUT/depth/%08d.pfm`: the depth map of view `id`.
+pub fn depth_path(out: &Path, id: usize) -> PathBuf {
+    out.join("depth").join(format!("{id:08}.pfm"))
+}
+
+/// `OUT/confidence/%08d.pfm`: its confidence (optional).
+pub fn confidence_path(out: &Path, id: usize) -> PathBuf {
+    out.join("confidence").join(format!("{id:08}.pfm"))
+}
+
+/// `OUT/cams/%08d_cam.txt`: its camera at the depth map's resolution.
+pub fn cam_path(out: &Path, id: usize) -> PathBuf {
+    out.join("cams").join(format!("{id:08}_cam.txt"))
+}
+
+/// `OUT/images/%08d.png` (or `.jpg`): its image at the depth map's resolution (optional).
+pub fn image_paths(out: &Path, id: usize) -> [PathBuf; 2] {
+    let dir = out.join("images");
+    [
+        dir.join(format!("{id:08}.png")),
+        dir.join(format!("{id:08}.jpg")),
+    ]
+}
+
+/// `OUT/pair.txt`.
+pub fn pair_path(out: &Path) -> PathBuf {
+    out.join("pair.txt")
+}
+
+/// `OUT/points.ply`: the fused cloud.
+pub fn points_path(out: &Path) -> PathBuf {
+    out.join("points.ply")
+}
+
+/// `OUT/masks/%08d_{kind}.png` with `kind` one of `photo`, `geo`, `final`.
+pub fn mask_path(out: &Path, id: usize, kind: &str) -> PathBuf {
+    out.join("masks").join(format!("{id:08}_{kind}.png"))
+}
+
+/// `OUT/fusion.toml`: the effective config.
+pub fn config_path(out: &Path) -> PathBuf {
+    out.join(CONFIG_FILE)
+}
+
+/// The views of a folder, read and checked, and notes about optional files that are absent.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoadedViews {
+    /// Views in increasing id order.
+    pub views: Vec<FusionView>,
+    pub notes: Vec<String>,
+}
+
+/// Ids of `dir/%08d.pfm` files (any all-digit stem), sorted.
+fn list_depth_ids(dir: &Path) -> Result<Vec<usize>, FusionError> {
+    if !dir.is_dir() {
+        return Err(FusionError::Missing {
+            path: dir.to_path_buf(),
+            what: "the depth maps folder (depth/%08d.pfm, written by `awmvs predict`)".into(),
+        });
+    }
+    let entries = std::fs::read_dir(dir).map_err(|e| IoError::io(dir, e))?;
+    let mut ids = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(|e| IoError::io(dir, e))?;
+        let name = entry.file_name();
+        let Some(name) = name.to_str() else { continue };
+        let Some(stem) = name.strip_suffix(".pfm") else {
+            continue;
+        };
+        if !stem.is_empty() && stem.bytes().all(|b| b.is_ascii_digit())
+            && let Ok(id) = stem.parse::<usize>()
+        {
+            ids.push(id);
+        }
+    }
+    ids.sort_unstable();
+    ids.dedup();
+    Ok(ids)
+}
+
+fn load_view(out: &Path, id: usize, sources: Vec<usize>) -> Result<FusionView, FusionError> {
+    let dpath = depth_path(out, id);
+    let depth = read_depth_pfm(&dpath)?;
+    let (w, h) = depth.dims();
+    let cpath = cam_path(out, id);
+    if !cpath.is_file() {
+        return Err(FusionError::Missing {
+            path: cpath,
+            what: format!(
+                "the camera of view {id} (every depth map needs its cam.txt, at the depth map's resolution)"
+            ),
+        });
+    }
+    let camera = read_cam(&cpath, CamFormat::Mvsnet)?.camera;
+    let qpath = confidence_path(out, id);
+    let confidence = if qpath.is_file() {
+        let conf = read_depth_pfm(&qpath)?;
+        if conf.dims() != (w, h) {
+            return Err(FusionError::SizeMismatch {
+                id,
+                what: "the confidence map",
+                found_w: conf.width(),
+                found_h: conf.height(),
+                w,
+                h,
+                path: Some(qpath),
+            });
+        }
+        Some(conf)
+    } else {
+        None
+    };
+    let image = match image_paths(out, id).into_iter().find(|p| p.is_file()) {
+        Some(p) => Some(read_rgb8(&p)?),
+        None => None,
+    };
+    Ok(FusionView {
+        id,
+        camera,
+        depth,
+        confidence,
+        image,
+        sources,
+    })
+}
+
+/// Reads every view of `out` (see the crate docs for the layout): the views are the ids of
+/// `depth/*.pfm`; each needs its `cams/` file; `confidence/` and `images/` are optional;
+/// `pair.txt` gives the sources. Views load in parallel.
+pub fn load_views(out: &Path) -> Result<LoadedViews, FusionError> {
+    let ids = list_depth_ids(&out.join("depth"))?;
+    if ids.len() < 2 {
+        return Err(FusionError::TooFewViews {
+            found: ids.len(),
+            dir: Some(out.join("depth")),
+        });
+    }
+    let ppath = pair_path(out);
+    if !ppath.is_file() {
+        return Err(FusionError::Missing {
+            path: ppath,
+            what: "pair.txt (the source views of every reference view)".into(),
+        });
+    }
+    let pairs = read_pair(&ppath)?;
+    let views = ids
+        .par_iter()
+        .map(|&id| {
+            let sources = pairs
+                .get(id)
+                .map(|e| e.sources.iter().map(|&(s, _)| s).collect())
+                .unwrap_or_default();
+            load_view(out, id, sources)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut notes = Vec::new();
+    let no_pair: Vec<String> = ids
+        .iter()
+        .filter(|&&id| pairs.get(id).is_none())
+        .map(|id| id.to_string())
+        .collect();
+    if !no_pair.is_empty() {
+        notes.push(format!(
+            "view(s) {} have no entry in {}: they serve only as sources",
+            no_pair.join(", "),
+            pair_path(out).display()
+        ));
+    }
+    if views.iter().all(|v| v.confidence.is_none()) {
+        notes.push(format!(
+            "no confidence maps in {}: the photometric filter is skipped",
+            out.join("confidence").display()
+        ));
+    }
+    if views.iter().all(|v| v.image.is_none()) {
+        notes.push(format!(
+            "no images in {}: points are written without colour",
+            out.join("images").display()
+        ));
+    }
+    Ok(LoadedViews { views, notes })
+}
+
+fn mask_image(mask: &Grid<u8>, bit: u8) -> Grid<u8> {
+    mask.map(|&m| if m & bit != 0 { 255 } else { 0 })
+}
+
+/// Writes `points.ply`, the masks (if `cfg.write_masks`) and `fusion.toml` under `out`,
+/// each atomically; the config goes last, so its presence marks a complete run.
+pub fn write_outputs(
+    out: &Path,
+    result: &FusionResult,
+    cfg: &FusionConfig,
+) -> Result<(), FusionError> {
+    let format = match cfg.ply_encoding {
+        PlyEncoding::Binary => PlyFormat::BinaryLittleEndian,
+        PlyEncoding::Ascii => PlyFormat::Ascii,
+    };
+    write_ply(&points_path(out), &result.cloud, format)?;
+    if cfg.write_masks {
+        result
+            .views
+            .par_iter()
+            .zip(&result.masks)
+            .try_for_each(|(v, m)| -> Result<(), FusionError> {
+                for (kind, bit) in [("photo", MASK_PHOTO), ("geo", MASK_GEO), ("final", MASK_FINAL)]
+                {
+                    write_png_gray8(&mask_path(out, v.id, kind), &mask_image(m, bit))?;
+                }
+                Ok(())
+            })?;
+    }
+    let text = cfg.to_toml()?;
+    let cpath = config_path(out);
+    write_atomic(&cpath, |w| w.write_all(text.as_bytes()))?;
+    Ok(())
+}
