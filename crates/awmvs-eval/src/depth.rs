@@ -1,0 +1,464 @@
+//! Depth-map metrics against a scene's ground-truth depth maps (mvs-notes §4.4).
+//!
+//! Predictions are matched to views by id: `PRED_DIR/NNNNNNNN.pfm` (any number of digits),
+//! or `PRED_DIR/depth_est/NNNNNNNN.pfm` (the MVSNet output layout) when PRED_DIR itself holds
+//! none. Every GT pixel with a valid depth (finite, > 0) counts: a pixel whose prediction is
+//! invalid, or whose view has no prediction file at all, is a miss in every threshold share
+//! and lowers coverage, so a method cannot improve its numbers by predicting less. Errors
+//! (mean, median) are over the covered pixels only, which is why coverage is reported beside
+//! them.
+//!
+//! Prediction and GT must have the same size: resampling a depth map blurs edges and
+//! invents depths across discontinuities, which would bias exactly the numbers measured here,
+//! so a mismatch is an error naming both files (predict at the GT resolution, or resize the
+//! GT explicitly before evaluating).
+
+use crate::histogram::Histogram;
+use crate::points::median;
+use crate::{DepthEvalConfig, EvalError};
+use awmvs_core::DepthMap;
+use awmvs_io::{DepthLine, Scene, read_depth_pfm};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The share of GT-valid pixels within one threshold.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ThresholdShare {
+    /// Scene units for absolute thresholds, depth intervals for interval multiples.
+    pub threshold: f64,
+    /// In 0..=1; misses (no valid prediction) count in the denominator.
+    pub share: f64,
+}
+
+/// Metrics over a set of pixels (one view, or all views pooled).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DepthStats {
+    /// GT pixels with a valid depth.
+    pub gt_valid: usize,
+    /// Of those, pixels with a valid prediction.
+    pub covered: usize,
+    /// `covered / gt_valid` (0 when there are no GT-valid pixels).
+    pub coverage: f64,
+    /// Mean |pred − GT| over covered pixels (scene units); `None` when nothing is covered.
+    pub mean_abs_error: Option<f64>,
+    pub median_abs_error: Option<f64>,
+    /// Mean |pred − GT| / depth interval (MVSNet's validation MAE).
+    pub mean_abs_error_intervals: Option<f64>,
+    /// `|err| ≤ t`, t in scene units, one per `abs_thresholds`.
+    pub abs_thresholds: Vec<ThresholdShare>,
+    /// `|err| ≤ k·interval`, one per `interval_multiples`.
+    pub interval_thresholds: Vec<ThresholdShare>,
+}
+
+/// One view's result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ViewDepthReport {
+    pub view: usize,
+    /// The prediction file; `None` when the view has none (every GT pixel is a miss).
+    pub prediction: Option<PathBuf>,
+    pub ground_truth: PathBuf,
+    pub width: usize,
+    pub height: usize,
+    /// From the view's cam.txt (scene units): `(max − min)/(num − 1)` for a 4-value line,
+    /// the interval of a 2-value MVSNet line, `(max − min)/(depth_num − 1)` for min/max.
+    pub depth_interval: f64,
+    #[serde(flatten)]
+    pub stats: DepthStats,
+}
+
+/// The result of [`eval_depth`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DepthReport {
+    /// Views with a GT depth map, in id order.
+    pub views: Vec<ViewDepthReport>,
+    /// All evaluated pixels pooled (each pixel weighs the same, whatever its view).
+    pub overall: DepthStats,
+    /// Views without a prediction file.
+    pub missing_predictions: Vec<usize>,
+    /// Prediction files whose id is not a view with GT depth (ignored).
+    pub unmatched_predictions: Vec<PathBuf>,
+    /// Views skipped because they have no GT depth file.
+    pub views_without_gt: Vec<usize>,
+    /// Absolute errors of all covered pixels.
+    pub histogram: Histogram,
+    pub config: DepthEvalConfig,
+}
+
+/// Prediction files by view id: `NNNN.pfm` in `dir`, else in `dir/depth_est`.
+pub fn prediction_files(dir: &Path) -> Result<BTreeMap<usize, PathBuf>, EvalError> {
+    if !dir.is_dir() {
+        return Err(awmvs_io::IoError::invalid(
+            dir,
+            "expected a directory of predicted depth maps, found none",
+        )
+        .into());
+    }
+    let found = numbered_pfms(dir)?;
+    if !found.is_empty() {
+        return Ok(found);
+    }
+    let sub = dir.join("depth_est");
+    let found = if sub.is_dir() {
+        numbered_pfms(&sub)?
+    } else {
+        BTreeMap::new()
+    };
+    if found.is_empty() {
+        return Err(awmvs_io::IoError::invalid(
+            dir,
+            "expected predicted depth maps named NNNNNNNN.pfm (the view id) here or in depth_est/, found none",
+        )
+        .into());
+    }
+    Ok(found)
+}
+
+fn numbered_pfms(dir: &Path) -> Result<BTreeMap<usize, PathBuf>, EvalError> {
+    let mut out = BTreeMap::new();
+    let entries = std::fs::read_dir(dir).map_err(|e| awmvs_io::IoError::io(dir, e))?;
+    for entry in entries {
+        let entry = entry.map_err(|e| awmvs_io::IoError::io(dir, e))?;
+        let name = entry.file_name();
+        let Some(stem) = name.to_str().and_then(|n| n.strip_suffix(".pfm")) else {
+            continue;
+        };
+        if stem.is_empty() || !stem.bytes().all(|b| b.is_ascii_digit()) {
+            continue;
+        }
+        let path = entry.path();
+        let Ok(id) = stem.parse::<usize>() else {
+            continue;
+        };
+        if let Some(other) = out.insert(id, path.clone()) {
+            return Err(awmvs_io::IoError::invalid(
+                &path,
+                format!(
+                    "view {id} has two prediction files (also {})",
+                    other.display()
+                ),
+            )
+            .into());
+        }
+    }
+    Ok(out)
+}
+
+/// The depth interval of a cam.txt depth line (see [`ViewDepthReport::depth_interval`]).
+pub fn depth_interval(line: &DepthLine, depth_num: usize) -> f64 {
+    match *line {
+        DepthLine::Full {
+            min,
+            max,
+            num,
+            interval,
+        } => {
+            if num > 1 {
+                (max - min) / (num - 1) as f64
+            } else {
+                interval
+            }
+        }
+        DepthLine::MinInterval { interval, .. } => interval,
+        DepthLine::MinMax { min, max } => (max - min) / (depth_num.max(2) - 1) as f64,
+    }
+}
+
+/// Per-view accumulation before the pooled summary.
+struct ViewPass {
+    report: ViewDepthReport,
+    /// |err| of covered pixels (f32 halves the memory of a pooled median over many views).
+    errors: Vec<f32>,
+    sum_err: f64,
+    sum_err_intervals: f64,
+    abs_hits: Vec<usize>,
+    interval_hits: Vec<usize>,
+}
+
+fn shares(hits: &[usize], thresholds: &[f64], total: usize) -> Vec<ThresholdShare> {
+    thresholds
+        .iter()
+        .zip(hits)
+        .map(|(&threshold, &h)| ThresholdShare {
+            threshold,
+            share: if total == 0 {
+                0.0
+            } else {
+                h as f64 / total as f64
+            },
+        })
+        .collect()
+}
+
+fn eval_view(
+    id: usize,
+    gt_path: &Path,
+    pred_path: Option<&Path>,
+    interval: f64,
+    cfg: &DepthEvalConfig,
+) -> Result<ViewPass, EvalError> {
+    let gt = read_depth_pfm(gt_path)?;
+    let pred: Option<DepthMap> = match pred_path {
+        Some(p) => {
+            let pred = read_depth_pfm(p)?;
+            if pred.dims() != gt.dims() {
+                return Err(EvalError::SizeMismatch {
+                    view: id,
+                    pred: p.to_path_buf(),
+                    gt: gt_path.to_path_buf(),
+                    pred_size: pred.dims(),
+                    gt_size: gt.dims(),
+                });
+            }
+            Some(pred)
+        }
+        None => None,
+    };
+    let mut gt_valid = 0usize;
+    let mut errors = Vec::new();
+    let mut sum_err = 0.0f64;
+    let mut abs_hits = vec![0usize; cfg.abs_thresholds.len()];
+    let mut interval_hits = vec![0usize; cfg.interval_multiples.len()];
+    let interval_limits: Vec<f64> = cfg
+        .interval_multiples
+        .iter()
+        .map(|k| k * interval)
+        .collect();
+    for (i, &g) in gt.data().iter().enumerate() {
+        if !DepthMap::is_valid_depth(g) {
+            continue;
+        }
+        gt_valid += 1;
+        let Some(p) = pred
+            .as_ref()
+            .map(|m| m.data()[i])
+            .filter(|&p| DepthMap::is_valid_depth(p))
+        else {
+            continue;
+        };
+        let e = (f64::from(p) - f64::from(g)).abs();
+        sum_err += e;
+        errors.push(e as f32);
+        for (h, &t) in abs_hits.iter_mut().zip(&cfg.abs_thresholds) {
+            *h += usize::from(e <= t);
+        }
+        for (h, &t) in interval_hits.iter_mut().zip(&interval_limits) {
+            *h += usize::from(e <= t);
+        }
+    }
+    let covered = errors.len();
+    let mean = (covered > 0).then(|| sum_err / covered as f64);
+    let mut tmp: Vec<f64> = errors.iter().map(|&e| f64::from(e)).collect();
+    let stats = DepthStats {
+        gt_valid,
+        covered,
+        coverage: if gt_valid == 0 {
+            0.0
+        } else {
+            covered as f64 / gt_valid as f64
+        },
+        mean_abs_error: mean,
+        median_abs_error: median(&mut tmp),
+        mean_abs_error_intervals: mean.map(|m| m / interval),
+        abs_thresholds: shares(&abs_hits, &cfg.abs_thresholds, gt_valid),
+        interval_thresholds: shares(&interval_hits, &cfg.interval_multiples, gt_valid),
+    };
+    Ok(ViewPass {
+        report: ViewDepthReport {
+            view: id,
+            prediction: pred_path.map(Path::to_path_buf),
+            ground_truth: gt_path.to_path_buf(),
+            width: gt.width(),
+            height: gt.height(),
+            depth_interval: interval,
+            stats,
+        },
+        errors,
+        sum_err,
+        sum_err_intervals: sum_err / interval,
+        abs_hits,
+        interval_hits,
+    })
+}
+
+/// Evaluates the predicted depth maps in `pred_dir` against the GT depth maps of `scene`
+/// (see the module docs for matching, misses and sizes). Views are read in parallel; pooled
+/// sums run in view order, so the report is deterministic.
+pub fn eval_depth(
+    pred_dir: &Path,
+    scene: &Scene,
+    cfg: &DepthEvalConfig,
+) -> Result<DepthReport, EvalError> {
+    cfg.validate()?;
+    let preds = prediction_files(pred_dir)?;
+    let mut jobs = Vec::new();
+    let mut views_without_gt = Vec::new();
+    for (i, v) in scene.files.views.iter().enumerate() {
+        match v.depth.as_ref().filter(|p| p.is_file()) {
+            Some(gt) => {
+                let cam = &scene.cams[i];
+                let interval = depth_interval(&cam.depth, cfg.depth_num);
+                if !(interval.is_finite() && interval > 0.0) {
+                    return Err(awmvs_io::IoError::invalid(
+                        &v.cam,
+                        format!(
+                            "expected a positive depth interval for view {}, found {interval}",
+                            v.id
+                        ),
+                    )
+                    .into());
+                }
+                jobs.push((v.id, gt.clone(), preds.get(&v.id).cloned(), interval));
+            }
+            None => views_without_gt.push(v.id),
+        }
+    }
+    if jobs.is_empty() {
+        return Err(EvalError::Empty(format!(
+            "the scene at {} has no ground-truth depth maps",
+            scene.files.root.display()
+        )));
+    }
+    let passes = jobs
+        .par_iter()
+        .map(|(id, gt, pred, interval)| eval_view(*id, gt, pred.as_deref(), *interval, cfg))
+        .collect::<Result<Vec<_>, _>>()?;
+
+    let with_gt: std::collections::BTreeSet<usize> = jobs.iter().map(|j| j.0).collect();
+    let unmatched_predictions = preds
+        .iter()
+        .filter(|(id, _)| !with_gt.contains(id))
+        .map(|(_, p)| p.clone())
+        .collect();
+    let missing_predictions = jobs.iter().filter(|j| j.2.is_none()).map(|j| j.0).collect();
+
+    let gt_valid: usize = passes.iter().map(|p| p.report.stats.gt_valid).sum();
+    let covered: usize = passes.iter().map(|p| p.errors.len()).sum();
+    let sum_err: f64 = passes.iter().map(|p| p.sum_err).sum();
+    let sum_int: f64 = passes.iter().map(|p| p.sum_err_intervals).sum();
+    let add = |f: fn(&ViewPass) -> &Vec<usize>, n: usize| -> Vec<usize> {
+        (0..n)
+            .map(|k| passes.iter().map(|p| f(p)[k]).sum())
+            .collect()
+    };
+    let abs_hits = add(|p| &p.abs_hits, cfg.abs_thresholds.len());
+    let int_hits = add(|p| &p.interval_hits, cfg.interval_multiples.len());
+    let mut histogram = Histogram::new(
+        "absolute depth error (scene units)",
+        cfg.histogram_upper(),
+        cfg.histogram_bins,
+        cfg.abs_thresholds.clone(),
+    );
+    let mut all: Vec<f64> = Vec::with_capacity(covered);
+    for p in &passes {
+        for &e in &p.errors {
+            histogram.add(f64::from(e));
+            all.push(f64::from(e));
+        }
+    }
+    let mean = (covered > 0).then(|| sum_err / covered as f64);
+    let overall = DepthStats {
+        gt_valid,
+        covered,
+        coverage: if gt_valid == 0 {
+            0.0
+        } else {
+            covered as f64 / gt_valid as f64
+        },
+        mean_abs_error: mean,
+        median_abs_error: median(&mut all),
+        mean_abs_error_intervals: (covered > 0).then(|| sum_int / covered as f64),
+        abs_thresholds: shares(&abs_hits, &cfg.abs_thresholds, gt_valid),
+        interval_thresholds: shares(&int_hits, &cfg.interval_multiples, gt_valid),
+    };
+    Ok(DepthReport {
+        views: passes.into_iter().map(|p| p.report).collect(),
+        overall,
+        missing_predictions,
+        unmatched_predictions,
+        views_without_gt,
+        histogram,
+        config: cfg.clone(),
+    })
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or_else(|| "-".into(), |x| format!("{x:.4}"))
+}
+
+fn stats_row(label: &str, s: &DepthStats, interval: Option<f64>) -> String {
+    let mut row = format!(
+        "{label:>8} {:>9.2}% {:>10} {:>10} {:>9}",
+        100.0 * s.coverage,
+        opt(s.mean_abs_error),
+        opt(s.median_abs_error),
+        interval.map_or_else(|| "-".into(), |i| format!("{i:.4}")),
+    );
+    for t in s.abs_thresholds.iter().chain(&s.interval_thresholds) {
+        let _ = write!(row, " {:>7.2}%", 100.0 * t.share);
+    }
+    row
+}
+
+impl DepthReport {
+    /// A plain-text table: one row per view and an `all` row (shares in percent).
+    pub fn table(&self) -> String {
+        let mut out = format!(
+            "{:>8} {:>10} {:>10} {:>10} {:>9}",
+            "view", "coverage", "mean|e|", "median|e|", "interval"
+        );
+        for t in &self.config.abs_thresholds {
+            let _ = write!(out, " {:>8}", format!("<={t}"));
+        }
+        for k in &self.config.interval_multiples {
+            let _ = write!(out, " {:>8}", format!("<={k}int"));
+        }
+        out.push('\n');
+        for v in &self.views {
+            let label = if v.prediction.is_some() {
+                v.view.to_string()
+            } else {
+                format!("{}*", v.view)
+            };
+            out.push_str(&stats_row(&label, &v.stats, Some(v.depth_interval)));
+            out.push('\n');
+        }
+        out.push_str(&stats_row("all", &self.overall, None));
+        out.push('\n');
+        if !self.missing_predictions.is_empty() {
+            let _ = writeln!(
+                out,
+                "* no prediction file: views {:?} (every GT pixel counted as a miss)",
+                self.missing_predictions
+            );
+        }
+        if !self.views_without_gt.is_empty() {
+            let _ = writeln!(
+                out,
+                "skipped (no GT depth): views {:?}",
+                self.views_without_gt
+            );
+        }
+        if !self.unmatched_predictions.is_empty() {
+            let _ = writeln!(
+                out,
+                "ignored {} prediction files without a GT view (first: {})",
+                self.unmatched_predictions.len(),
+                self.unmatched_predictions[0].display()
+            );
+        }
+        let h = &self.histogram;
+        let _ = writeln!(
+            out,
+            "histogram: {} bins of {:.4} over [0, {}), {} above; red lines at {:?}",
+            h.counts.len(),
+            h.bin_width,
+            h.upper,
+            h.overflow,
+            h.marks
+        );
+        out
+    }
+}
