@@ -168,10 +168,7 @@ impl FusionConfig {
         if self.max_sources == 0 || self.max_sources > MAX_SOURCES_LIMIT {
             return Err(bad(
                 "max_sources",
-                format!(
-                    "{} must be in 1..={MAX_SOURCES_LIMIT}",
-                    self.max_sources
-                ),
+                format!("{} must be in 1..={MAX_SOURCES_LIMIT}", self.max_sources),
             ));
         }
         if self.min_level == 0 {

@@ -73,7 +73,7 @@ impl PairGeometry {
     #[inline]
     pub fn round_trip(&self, x_ref: DVec3, source_depth: &DepthMap) -> Option<RoundTrip> {
         let xs = self.r_rs * x_ref + self.t_rs;
-        if !(xs.z > 0.0) {
+        if xs.z.is_nan() || xs.z <= 0.0 {
             return None;
         }
         let h = self.k_s * xs;
@@ -82,7 +82,7 @@ impl PairGeometry {
         let q = self.k_s_inv * DVec3::new(u, v, 1.0);
         let xs2 = q * (d_src / q.z);
         let xr = self.r_sr * xs2 + self.t_sr;
-        if !(xr.z > 0.0) {
+        if xr.z.is_nan() || xr.z <= 0.0 {
             return None;
         }
         let hr = self.k_r * xr;

@@ -1,10 +1,10 @@
 //! Scene-level fusion: per-view filtering, mean (or visibility) fusion, back-projection with
 //! colours, and the per-view report.
 
+use crate::FusionError;
 use crate::config::{FusionConfig, FusionMethod, MAX_SOURCES_LIMIT};
 use crate::consistency::{DepthView, check_consistency};
 use crate::visibility::{PASSES, visibility_pass};
-use crate::FusionError;
 use awmvs_core::{Camera, DVec2, DepthMap, Grid, RgbImage};
 use awmvs_io::PointCloud;
 use rayon::prelude::*;
@@ -215,7 +215,7 @@ struct Emitter<'a> {
 
 impl Emitter<'_> {
     fn push(&mut self, c: usize, r: usize, depth: f64, views: f32) {
-        if c % self.stride != 0 || r % self.stride != 0 {
+        if !c.is_multiple_of(self.stride) || !r.is_multiple_of(self.stride) {
             return;
         }
         let p = self
@@ -333,12 +333,15 @@ pub fn fuse_view(
     Ok(finish(view, sources, mask, e, Vec::new()))
 }
 
+/// Per view: the source views used, and notes about what was skipped.
+type ResolvedSources<'a> = (Vec<Vec<&'a FusionView>>, Vec<Vec<String>>);
+
 /// Resolves each view's sources (the first `max_sources` candidates that exist) and collects
 /// notes about what was skipped.
 fn resolve_sources<'a>(
     views: &'a [FusionView],
     cfg: &FusionConfig,
-) -> Result<(Vec<Vec<&'a FusionView>>, Vec<Vec<String>>), FusionError> {
+) -> Result<ResolvedSources<'a>, FusionError> {
     let mut index = HashMap::with_capacity(views.len());
     for (i, v) in views.iter().enumerate() {
         if index.insert(v.id, i).is_some() {
@@ -498,7 +501,9 @@ pub fn fuse_scene(
     if with_colors {
         cloud.colors = Some(colors);
     }
-    cloud.scalars.push((NUM_VIEWS_PROPERTY.to_string(), num_views));
+    cloud
+        .scalars
+        .push((NUM_VIEWS_PROPERTY.to_string(), num_views));
     Ok(FusionResult {
         cloud,
         views: reports,

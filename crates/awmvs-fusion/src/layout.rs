@@ -1,13 +1,13 @@
 //! The folder `awmvs fuse OUT` reads (what `awmvs predict` writes) and the files it writes.
 //! See the crate docs for the layout.
 
+use crate::FusionError;
 use crate::config::{CONFIG_FILE, FusionConfig, PlyEncoding};
 use crate::fuse::{FusionResult, FusionView, MASK_FINAL, MASK_GEO, MASK_PHOTO};
-use crate::FusionError;
 use awmvs_core::Grid;
 use awmvs_io::{
     CamFormat, IoError, PlyFormat, read_cam, read_depth_pfm, read_pair, read_rgb8, write_atomic,
-    write_png_gray8, write_ply,
+    write_ply, write_png_gray8,
 };
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -81,7 +81,8 @@ fn list_depth_ids(dir: &Path) -> Result<Vec<usize>, FusionError> {
         let Some(stem) = name.strip_suffix(".pfm") else {
             continue;
         };
-        if !stem.is_empty() && stem.bytes().all(|b| b.is_ascii_digit())
+        if !stem.is_empty()
+            && stem.bytes().all(|b| b.is_ascii_digit())
             && let Ok(id) = stem.parse::<usize>()
         {
             ids.push(id);
@@ -212,17 +213,18 @@ pub fn write_outputs(
     };
     write_ply(&points_path(out), &result.cloud, format)?;
     if cfg.write_masks {
-        result
-            .views
-            .par_iter()
-            .zip(&result.masks)
-            .try_for_each(|(v, m)| -> Result<(), FusionError> {
-                for (kind, bit) in [("photo", MASK_PHOTO), ("geo", MASK_GEO), ("final", MASK_FINAL)]
-                {
+        result.views.par_iter().zip(&result.masks).try_for_each(
+            |(v, m)| -> Result<(), FusionError> {
+                for (kind, bit) in [
+                    ("photo", MASK_PHOTO),
+                    ("geo", MASK_GEO),
+                    ("final", MASK_FINAL),
+                ] {
                     write_png_gray8(&mask_path(out, v.id, kind), &mask_image(m, bit))?;
                 }
                 Ok(())
-            })?;
+            },
+        )?;
     }
     let text = cfg.to_toml()?;
     let cpath = config_path(out);

@@ -72,17 +72,32 @@ fn gt_depths_fuse_onto_the_gt_surface() {
     assert!(rel_med < 1e-4, "median relative depth error {rel_med}");
     assert!(rel_99 < 2e-3, "p99 relative depth error {rel_99}");
     assert!(rel_max < 0.005, "max relative depth error {rel_max}");
-    for (&(v, c, rr), &(d, _)) in point_pixels(&r).iter().zip(&ray_errors(&r, &s.cameras, &s.depths)) {
+    for (&(v, c, rr), &(d, _)) in point_pixels(&r)
+        .iter()
+        .zip(&ray_errors(&r, &s.cameras, &s.depths))
+    {
         let foot_i = f64::from(*views[v].depth.at(c, rr)) / views[v].camera.k().x_axis.x;
-        assert!(d < foot_i, "view {v} pixel ({c}, {rr}): {d} from the GT surface, footprint {foot_i}");
+        assert!(
+            d < foot_i,
+            "view {v} pixel ({c}, {rr}): {d} from the GT surface, footprint {foot_i}"
+        );
     }
-    assert!(nn_med < foot, "median NN distance {nn_med} vs footprint {foot}");
-    assert!(nn_max.is_finite(), "a point has no GT point within 5 footprints");
+    assert!(
+        nn_med < foot,
+        "median NN distance {nn_med} vs footprint {foot}"
+    );
+    assert!(
+        nn_max.is_finite(),
+        "a point has no GT point within 5 footprints"
+    );
     // Colours and the view count are written per point.
     assert_eq!(r.cloud.colors.as_ref().map(Vec::len), Some(r.cloud.len()));
     let (name, nv) = &r.cloud.scalars[0];
     assert_eq!(name, "num_views");
-    assert!(nv.iter().all(|&n| (3.0..=6.0).contains(&n)), "a kept pixel has ≥ 2 sources");
+    assert!(
+        nv.iter().all(|&n| (3.0..=6.0).contains(&n)),
+        "a kept pixel has ≥ 2 sources"
+    );
 }
 
 #[test]
@@ -111,7 +126,10 @@ fn visibility_fusion_of_gt_depths_lies_on_the_gt_surface() {
     assert!(kept > 0.4, "kept only {kept}");
     assert!(rel_med < 1e-4, "median relative depth error {rel_med}");
     assert!(rel_99 < 3e-3, "p99 relative depth error {rel_99}");
-    assert!(nn_max.is_finite(), "a point has no GT point within 5 footprints");
+    assert!(
+        nn_max.is_finite(),
+        "a point has no GT point within 5 footprints"
+    );
     assert!(r.cloud.scalars[0].1.iter().all(|&n| n >= 4.0));
 }
 
@@ -209,7 +227,11 @@ fn a_noisy_region_is_rejected() {
     }
     let fin = inside_geo as f64 / inside as f64;
     let fout = outside_geo as f64 / outside as f64;
-    println!("noisy region: geo inside {:.2}%, outside {:.1}%", 100.0 * fin, 100.0 * fout);
+    println!(
+        "noisy region: geo inside {:.2}%, outside {:.1}%",
+        100.0 * fin,
+        100.0 * fout
+    );
     assert!(inside > 1000);
     assert!(fin < 0.01, "noisy region kept {fin}");
     assert!(fout > 0.5, "rest of the view kept only {fout}");
@@ -249,8 +271,7 @@ fn views_of_different_sizes_are_handled_per_view() {
     let mut cams = s.cameras.clone();
     for v in (1..6).step_by(2) {
         let (x0, y0, w, h) = (20 + v, 10, 120 - 2 * v, 100);
-        let crop = |g: &DepthMap| DepthMap::from_fn(w, h, |c, r| *g.at(c + x0, r + y0));
-        depths[v] = crop(&s.depths[v]);
+        depths[v] = DepthMap::from_fn(w, h, |c, r| *s.depths[v].at(c + x0, r + y0));
         cams[v] = s.cameras[v].cropped(x0 as f64, y0 as f64);
         views[v].depth = depths[v].clone();
         views[v].camera = cams[v];
@@ -258,7 +279,10 @@ fn views_of_different_sizes_are_handled_per_view() {
         // Keep the full-size image: colours are looked up by scaled coordinates (and noted).
     }
     let r = fuse(&views, &FusionConfig::default());
-    let mut rel: Vec<f64> = ray_errors(&r, &cams, &depths).into_iter().map(|e| e.1).collect();
+    let mut rel: Vec<f64> = ray_errors(&r, &cams, &depths)
+        .into_iter()
+        .map(|e| e.1)
+        .collect();
     let p99 = quantile(&mut rel, 0.99);
     println!(
         "mixed sizes: {} points, kept {:.1}%, p99 rel {p99:.2e}",
@@ -270,7 +294,10 @@ fn views_of_different_sizes_are_handled_per_view() {
     assert!(kept_fraction(&r) > 0.4);
     assert!(p99 < 2e-3, "p99 relative depth error {p99}");
     assert!(
-        r.views[1].notes.iter().any(|n| n.contains("scaled coordinates")),
+        r.views[1]
+            .notes
+            .iter()
+            .any(|n| n.contains("scaled coordinates")),
         "{:?}",
         r.views[1].notes
     );

@@ -110,7 +110,11 @@ pub fn nn_distances(query: &[[f32; 3]], cloud: &[[f32; 3]], max_dist: f64) -> Ve
                     }
                 }
             }
-            if best <= max_dist { best } else { f64::INFINITY }
+            if best <= max_dist {
+                best
+            } else {
+                f64::INFINITY
+            }
         })
         .collect()
 }

@@ -1,0 +1,228 @@
+//! The `OUT/` folder round trip and the degenerate cases: every one gives a clear message.
+
+mod common;
+
+use awmvs_core::Grid;
+use awmvs_fusion::layout::{
+    cam_path, confidence_path, depth_path, image_paths, mask_path, pair_path, points_path,
+};
+use awmvs_fusion::{FusionConfig, FusionError, FusionView, fuse_scene, load_views, write_outputs};
+use awmvs_io::{
+    DepthLine, MvsCam, PairEntry, PairList, read_gray16, read_ply, write_cam, write_pair,
+    write_pfm, write_png_rgb8,
+};
+use common::*;
+use std::path::Path;
+
+/// Writes `views` in the layout `awmvs fuse` reads.
+fn write_folder(out: &Path, views: &[FusionView], confidence: bool, images: bool) {
+    for v in views {
+        write_pfm(&depth_path(out, v.id), &v.depth).unwrap();
+        if confidence && let Some(c) = &v.confidence {
+            write_pfm(&confidence_path(out, v.id), c).unwrap();
+        }
+        if images && let Some(img) = &v.image {
+            write_png_rgb8(&image_paths(out, v.id)[0], img).unwrap();
+        }
+        let cam = MvsCam {
+            camera: v.camera,
+            depth: DepthLine::MinInterval {
+                min: 1.0,
+                interval: 0.01,
+            },
+        };
+        write_cam(&cam_path(out, v.id), &cam).unwrap();
+    }
+    let pairs = PairList {
+        entries: views
+            .iter()
+            .map(|v| PairEntry {
+                ref_id: v.id,
+                sources: v.sources.iter().map(|&s| (s, 1.0)).collect(),
+            })
+            .collect(),
+    };
+    write_pair(&pair_path(out), &pairs).unwrap();
+}
+
+fn err_text(e: FusionError) -> String {
+    e.to_string()
+}
+
+#[test]
+fn folder_round_trip_writes_cloud_masks_and_config() {
+    let s = scene(7, 4, 96, 80);
+    let views = gt_views(&s);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path();
+    write_folder(out, &views, true, true);
+    let loaded = load_views(out).unwrap();
+    assert_eq!(loaded.views, views, "the folder reads back exactly");
+    assert!(loaded.notes.is_empty(), "{:?}", loaded.notes);
+    let cfg = FusionConfig::default();
+    let r = fuse_scene(&loaded.views, &cfg, &|_| {}).unwrap();
+    write_outputs(out, &r, &cfg).unwrap();
+    let cloud = read_ply(&points_path(out)).unwrap();
+    assert_eq!(cloud, r.cloud);
+    assert_eq!(cloud.scalars[0].0, "num_views");
+    let head = std::fs::read(points_path(out)).unwrap();
+    assert!(head.starts_with(b"ply\nformat binary_little_endian 1.0\n"));
+    for v in 0..4 {
+        for kind in ["photo", "geo", "final"] {
+            let m = read_gray16(&mask_path(out, v, kind)).unwrap();
+            assert_eq!(m.dims(), (96, 80));
+        }
+        let fin = read_gray16(&mask_path(out, v, "final")).unwrap();
+        let n = fin.data().iter().filter(|&&x| x == 65535).count();
+        assert_eq!(n, r.views[v].final_px);
+    }
+    let text = std::fs::read_to_string(out.join("fusion.toml")).unwrap();
+    assert_eq!(FusionConfig::from_toml(&text).unwrap(), cfg);
+}
+
+#[test]
+fn without_confidence_and_images_the_filter_is_skipped_and_points_have_no_colour() {
+    let s = scene(7, 4, 96, 80);
+    let views = gt_views(&s);
+    let dir = tempfile::tempdir().unwrap();
+    write_folder(dir.path(), &views, false, false);
+    let loaded = load_views(dir.path()).unwrap();
+    let notes = loaded.notes.join("\n");
+    assert!(notes.contains("photometric filter is skipped"), "{notes}");
+    assert!(notes.contains("without colour"), "{notes}");
+    let r = fuse_scene(&loaded.views, &FusionConfig::default(), &|_| {}).unwrap();
+    assert!(r.cloud.colors.is_none());
+    assert!(
+        r.summary().contains("photometric filter was skipped"),
+        "{}",
+        r.summary()
+    );
+}
+
+#[test]
+fn one_view_scene_is_an_error() {
+    let s = scene(7, 2, 64, 48);
+    let views = gt_views(&s);
+    let e = err_text(fuse_scene(&views[..1], &FusionConfig::default(), &|_| {}).unwrap_err());
+    assert!(
+        e.contains("at least 2 views") && e.contains("found 1"),
+        "{e}"
+    );
+    // From a folder with one depth map, the message names the folder.
+    let dir = tempfile::tempdir().unwrap();
+    let mut one = views[..1].to_vec();
+    one[0].sources.clear();
+    write_folder(dir.path(), &one, true, false);
+    let e = err_text(load_views(dir.path()).unwrap_err());
+    assert!(e.contains("found 1") && e.contains("depth"), "{e}");
+}
+
+#[test]
+fn nothing_left_after_filtering_says_which_filter_and_why() {
+    let s = scene(7, 4, 96, 80);
+    let mut views = gt_views(&s);
+    for v in &mut views {
+        let (w, h) = v.depth.dims();
+        v.confidence = Some(Grid::filled(w, h, 0.1));
+    }
+    let e = err_text(fuse_scene(&views, &FusionConfig::default(), &|_| {}).unwrap_err());
+    assert!(e.starts_with("nothing left after filtering"), "{e}");
+    assert!(e.contains("photometric filter kept 0"), "{e}");
+    assert!(
+        e.contains("conf_threshold 0.25") && e.contains("highest is 0.1"),
+        "{e}"
+    );
+
+    // Cameras that do not belong to the depth maps: the geometric check rejects everything.
+    let mut views = gt_views(&s);
+    let n = views.len();
+    for (i, v) in views.iter_mut().enumerate() {
+        v.camera = s.cameras[(i + 1) % n];
+    }
+    let e = err_text(fuse_scene(&views, &FusionConfig::default(), &|_| {}).unwrap_err());
+    assert!(
+        e.contains("geometric filter kept 0") || e.contains("no pixel is consistent"),
+        "{e}"
+    );
+}
+
+#[test]
+fn views_without_sources_are_noted_and_all_without_sources_is_an_error() {
+    let s = scene(7, 4, 96, 80);
+    let mut views = gt_views(&s);
+    views[1].sources.clear();
+    views[2].sources = vec![0, 42];
+    let r = fuse_scene(&views, &FusionConfig::default(), &|_| {}).unwrap();
+    assert_eq!(r.views[1].points, 0);
+    let notes = r.summary();
+    assert!(notes.contains("view 1: has no source view"), "{notes}");
+    assert!(
+        notes.contains("view 2: source view(s) 42 have no depth map"),
+        "{notes}"
+    );
+    assert!(notes.contains("view 2: has only 1 source view"), "{notes}");
+    for v in &mut views {
+        v.sources.clear();
+    }
+    let e = err_text(fuse_scene(&views, &FusionConfig::default(), &|_| {}).unwrap_err());
+    assert!(e.contains("no view has a source view"), "{e}");
+}
+
+#[test]
+fn missing_and_mismatched_files_name_the_file() {
+    let s = scene(7, 3, 64, 48);
+    let views = gt_views(&s);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path();
+
+    // No depth folder at all.
+    let e = err_text(load_views(out).unwrap_err());
+    assert!(e.contains("depth") && e.contains("missing"), "{e}");
+
+    write_folder(out, &views, true, true);
+    // A missing camera.
+    std::fs::remove_file(cam_path(out, 1)).unwrap();
+    let e = err_text(load_views(out).unwrap_err());
+    assert!(
+        e.contains("00000001_cam.txt") && e.contains("camera of view 1"),
+        "{e}"
+    );
+    write_folder(out, &views, true, true);
+
+    // A missing pair.txt.
+    std::fs::remove_file(pair_path(out)).unwrap();
+    let e = err_text(load_views(out).unwrap_err());
+    assert!(e.contains("pair.txt") && e.contains("missing"), "{e}");
+    write_folder(out, &views, true, true);
+
+    // A confidence map of another size.
+    write_pfm(&confidence_path(out, 2), &Grid::filled(32, 24, 1.0)).unwrap();
+    let e = err_text(load_views(out).unwrap_err());
+    assert!(
+        e.contains("confidence map of view 2 is 32x24 but its depth map is 64x48")
+            && e.contains("00000002.pfm"),
+        "{e}"
+    );
+    write_folder(out, &views, true, true);
+
+    // A corrupt depth map: the reader's error names the file.
+    std::fs::write(depth_path(out, 0), b"Pf\n64 48\n-1\nshort").unwrap();
+    let e = err_text(load_views(out).unwrap_err());
+    assert!(e.contains("00000000.pfm"), "{e}");
+}
+
+#[test]
+fn duplicate_ids_and_bad_configs_are_errors() {
+    let s = scene(7, 3, 64, 48);
+    let mut views = gt_views(&s);
+    views[2].id = 0;
+    let e = err_text(fuse_scene(&views, &FusionConfig::default(), &|_| {}).unwrap_err());
+    assert!(e.contains("view id 0 is given twice"), "{e}");
+    let views = gt_views(&s);
+    let cfg = FusionConfig {
+        conf_threshold: f32::NAN,
+        ..FusionConfig::default()
+    };
+    let e = err_text(fuse_scene(&views, &cfg, &|_| {}).unwrap_err());
+    assert!(e.contains("conf_threshold"), "{e}");
+}
