@@ -9,6 +9,7 @@ pub mod batch;
 pub mod checkpoint;
 pub mod convlstm;
 pub mod cost;
+pub mod data;
 pub mod device;
 pub mod drenet;
 pub mod error;
@@ -18,6 +19,7 @@ pub mod layers;
 pub mod loss;
 pub mod model;
 pub mod offset_head;
+pub mod train;
 pub mod warp;
 
 pub use batch::{BatchDims, HypothesisPlanes, MvsBatch, standardize};

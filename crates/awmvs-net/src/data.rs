@@ -1,0 +1,771 @@
+//! Training data: scenes held in memory, the samples drawn from them and their collation into
+//! network batches.
+//!
+//! A scene ([`SceneData`]) is a set of views (image, camera at the image's resolution, optional
+//! GT depth, depth range) with a ranked source list per view (pair.txt). It comes from an
+//! awmvs-io [`Scene`] of any layout ([`SceneData::from_scene`]) or from any other
+//! [`SceneSource`] (the CLI plugs in synthetic scenes generated on the fly).
+//!
+//! A sample ([`SampleKey`]) is a reference view with GT depth, its first `V − 1` sources in
+//! pair order (references with fewer are skipped) and a sweep direction: every reference is
+//! used twice, once with the depth order reversed (D²HC's `both`), so that the recurrent
+//! regulariser learns both directions. [`SampleSet::load`] crops all views of a sample with the
+//! same window (random or centred; K shifted with [`Camera::cropped`]), builds `depth_num`
+//! hypotheses over the reference's depth range, and [`collate`] stacks samples into an
+//! [`MvsBatch`] with per-image standardised images and a `[B, H, W]` GT tensor.
+//!
+//! Everything random is a pure function of a seed and the step (ChaCha8 seeded by a hash of
+//! both), so a run that resumes at step `n` draws exactly what an uninterrupted run draws.
+
+use crate::batch::{HypothesisPlanes, MvsBatch, standardize};
+use awmvs_core::{Camera, DepthHypotheses, DepthMap, DepthRange, DepthSampling, RgbImage};
+use awmvs_io::{DepthLine, IoError, LayoutKind, Scene};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+
+/// Why training data could not be loaded or sampled.
+#[derive(Debug, thiserror::Error)]
+pub enum DataError {
+    /// A file of a scene could not be read.
+    #[error(transparent)]
+    Io(#[from] IoError),
+    /// A scene whose views disagree with each other or with its pair list.
+    #[error("scene {scene}: {message}")]
+    Scene { scene: String, message: String },
+    /// A sample or batch that cannot be built with the sample config.
+    #[error("{0}")]
+    Sample(String),
+    /// A camera or range could not be built.
+    #[error(transparent)]
+    Geometry(#[from] awmvs_core::GeometryError),
+    /// The batch was rejected by the network's checks.
+    #[error(transparent)]
+    Net(#[from] crate::NetError),
+}
+
+/// One view of a scene, in memory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ViewData {
+    /// The image, at the resolution `camera` is for.
+    pub image: RgbImage,
+    /// Camera for `image` (OpenCV convention, pixel centres at integers).
+    pub camera: Camera,
+    /// Ground-truth z-depth at `image`'s resolution (0 or non-finite = unknown). Views without
+    /// one can be sources but not references.
+    pub depth: Option<DepthMap>,
+    /// Depth range the hypotheses of this view span when it is the reference.
+    pub range: DepthRange,
+}
+
+/// A scene in memory: views and, per view, its source views ranked best first (pair.txt).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneData {
+    /// A name for messages (the folder, or `synthetic #k`).
+    pub name: String,
+    pub views: Vec<ViewData>,
+    /// `sources[i]`: indices into `views` of the sources of view `i`, best first.
+    pub sources: Vec<Vec<usize>>,
+}
+
+/// How the depth range of a view is read from its `cam.txt` depth line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RangeOptions {
+    /// Planes assumed for a 2-value `DEPTH_MIN DEPTH_INTERVAL` line
+    /// (`max = min + interval·interval_scale·(num − 1)`); MVSNet/D²HC: 192.
+    pub depth_num: usize,
+    /// Factor on the interval of 2-value lines (D²HC trains DTU with 1.06, so that 192 planes
+    /// of 2.5 mm span 425–931 mm; the paper quotes 425–935 mm). 4-value and min/max lines
+    /// carry their own maximum and ignore it.
+    pub interval_scale: f64,
+}
+
+impl Default for RangeOptions {
+    fn default() -> Self {
+        Self {
+            depth_num: awmvs_io::DEFAULT_DEPTH_NUM,
+            interval_scale: 1.0,
+        }
+    }
+}
+
+impl RangeOptions {
+    /// The range of a depth line.
+    pub fn range(&self, line: &DepthLine) -> Result<DepthRange, awmvs_core::GeometryError> {
+        match *line {
+            DepthLine::MinInterval { min, interval } => {
+                DepthRange::from_min_interval(min, interval * self.interval_scale, self.depth_num)
+            }
+            other => other.range(self.depth_num),
+        }
+    }
+}
+
+/// A `s`-times smaller image, each pixel the mean of an `s`x`s` block (rounded).
+///
+/// With pixel centres at integers the mean of block `(c, r)` sits at `s·c + (s − 1)/2`, exactly
+/// where [`Camera::resized`] puts the new pixel centre, so a camera for the small image is
+/// consistent with this image (DTU training cams are for 160x128, the images 640x512).
+pub fn box_downscale(image: &RgbImage, s: usize) -> Result<RgbImage, DataError> {
+    let (w, h) = image.dims();
+    if s == 0 || !w.is_multiple_of(s) || !h.is_multiple_of(s) {
+        return Err(DataError::Sample(format!(
+            "cannot box-downscale a {w}x{h} image by {s}: the size must be a multiple of the factor"
+        )));
+    }
+    if s == 1 {
+        return Ok(image.clone());
+    }
+    let n = (s * s) as u32;
+    Ok(RgbImage::from_fn(w / s, h / s, |c, r| {
+        let mut acc = [0u32; 3];
+        for y in r * s..(r + 1) * s {
+            for px in &image.row(y)[c * s..(c + 1) * s] {
+                for (a, v) in acc.iter_mut().zip(px) {
+                    *a += u32::from(*v);
+                }
+            }
+        }
+        acc.map(|a| ((a + n / 2) / n) as u8)
+    }))
+}
+
+impl SceneData {
+    /// Checks that every view's image, camera and GT agree in size, ranges are usable and
+    /// source lists name other existing views.
+    pub fn validate(&self) -> Result<(), DataError> {
+        let bad = |message: String| DataError::Scene {
+            scene: self.name.clone(),
+            message,
+        };
+        if self.views.is_empty() {
+            return Err(bad("no views".into()));
+        }
+        if self.sources.len() != self.views.len() {
+            return Err(bad(format!(
+                "{} source lists for {} views",
+                self.sources.len(),
+                self.views.len()
+            )));
+        }
+        let size = self.views[0].image.dims();
+        for (i, v) in self.views.iter().enumerate() {
+            if v.image.dims() != size {
+                return Err(bad(format!(
+                    "view {i} is {}x{} but view 0 is {}x{}: all images of a scene must have one size",
+                    v.image.width(),
+                    v.image.height(),
+                    size.0,
+                    size.1
+                )));
+            }
+            if let Some(d) = &v.depth
+                && d.dims() != size
+            {
+                return Err(bad(format!(
+                    "view {i}: GT depth is {}x{} but its image is {}x{}",
+                    d.width(),
+                    d.height(),
+                    size.0,
+                    size.1
+                )));
+            }
+            for &s in &self.sources[i] {
+                if s >= self.views.len() || s == i {
+                    return Err(bad(format!(
+                        "view {i} lists source {s}: expected another view below {}",
+                        self.views.len()
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads every image and GT depth of a located and loaded awmvs-io scene.
+    ///
+    /// Images larger than the cameras' resolution by the layout's
+    /// [`cam_downscale`](LayoutKind::cam_downscale) (DTU training: 640x512 for cams of 160x128)
+    /// are box-downscaled to it ([`box_downscale`]). Pair entries become view indices; pair
+    /// entries naming unknown views are an error (run `awmvs info` on the scene).
+    pub fn from_scene(scene: &Scene, ranges: &RangeOptions) -> Result<Self, DataError> {
+        let files = &scene.files;
+        let name = match files.kind {
+            LayoutKind::DtuTraining { scan, light } => {
+                format!("{} (scan {scan}, light {light})", files.root.display())
+            }
+            _ => files.root.display().to_string(),
+        };
+        let down = files.kind.cam_downscale();
+        let mut views = Vec::with_capacity(files.views.len());
+        for (v, cam) in files.views.iter().zip(&scene.cams) {
+            let image = box_downscale(&awmvs_io::read_rgb8(&v.image)?, down).map_err(|e| {
+                DataError::Scene {
+                    scene: name.clone(),
+                    message: format!("{}: {e}", v.image.display()),
+                }
+            })?;
+            let depth = match &v.depth {
+                Some(p) => Some(awmvs_io::read_depth_pfm(p)?),
+                None => None,
+            };
+            let range = ranges.range(&cam.depth).map_err(|e| DataError::Scene {
+                scene: name.clone(),
+                message: format!("{}: {e}", v.cam.display()),
+            })?;
+            views.push(ViewData {
+                image,
+                camera: cam.camera,
+                depth,
+                range,
+            });
+        }
+        let index_of = |id: usize| files.views.iter().position(|v| v.id == id);
+        let mut sources = vec![Vec::new(); views.len()];
+        for e in &scene.pairs.entries {
+            let Some(r) = index_of(e.ref_id) else {
+                return Err(DataError::Scene {
+                    scene: name,
+                    message: format!(
+                        "{} names reference view {} without a camera",
+                        files.pair.display(),
+                        e.ref_id
+                    ),
+                });
+            };
+            let mut list = Vec::with_capacity(e.sources.len());
+            for &(id, _) in &e.sources {
+                match index_of(id) {
+                    Some(s) => list.push(s),
+                    None => {
+                        return Err(DataError::Scene {
+                            scene: name,
+                            message: format!(
+                                "{} lists source view {id} of view {} without a camera",
+                                files.pair.display(),
+                                e.ref_id
+                            ),
+                        });
+                    }
+                }
+            }
+            sources[r] = list;
+        }
+        let data = Self {
+            name,
+            views,
+            sources,
+        };
+        data.validate()?;
+        Ok(data)
+    }
+}
+
+/// Scenes by index, loaded on demand. Implementations cache: `scene(k)` is called every time a
+/// sample of scene `k` is drawn.
+pub trait SceneSource: Send + Sync {
+    /// Number of scenes.
+    fn len(&self) -> usize;
+    /// Whether there are no scenes.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Scene `k < len()`.
+    fn scene(&self, k: usize) -> Result<Arc<SceneData>, DataError>;
+}
+
+/// Scenes already in memory.
+#[derive(Debug, Clone, Default)]
+pub struct MemorySource(pub Vec<Arc<SceneData>>);
+
+impl SceneSource for MemorySource {
+    fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    fn scene(&self, k: usize) -> Result<Arc<SceneData>, DataError> {
+        self.0
+            .get(k)
+            .cloned()
+            .ok_or_else(|| DataError::Sample(format!("scene {k} of {}", self.0.len())))
+    }
+}
+
+type Loader = dyn Fn(usize) -> Result<SceneData, DataError> + Send + Sync;
+
+/// Scenes made by a function on first use and kept in memory (synthetic scenes, folders).
+pub struct CachedSource {
+    len: usize,
+    load: Box<Loader>,
+    cache: Mutex<Vec<Option<Arc<SceneData>>>>,
+}
+
+impl std::fmt::Debug for CachedSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CachedSource")
+            .field("len", &self.len)
+            .finish_non_exhaustive()
+    }
+}
+
+impl CachedSource {
+    /// `len` scenes, scene `k` made by `load(k)` (validated) the first time it is asked for.
+    pub fn new(
+        len: usize,
+        load: impl Fn(usize) -> Result<SceneData, DataError> + Send + Sync + 'static,
+    ) -> Self {
+        Self {
+            len,
+            load: Box::new(load),
+            cache: Mutex::new(vec![None; len]),
+        }
+    }
+
+    /// Scene folders of one layout (`None`: detected), read with `ranges`.
+    pub fn folders(
+        scenes: Vec<(PathBuf, Option<LayoutKind>)>,
+        cam_format: awmvs_io::CamFormat,
+        ranges: RangeOptions,
+    ) -> Self {
+        Self::new(scenes.len(), move |k| {
+            let (root, kind) = &scenes[k];
+            let files = awmvs_io::locate(root, *kind)?;
+            let scene = awmvs_io::load_scene(&files, cam_format)?;
+            SceneData::from_scene(&scene, &ranges)
+        })
+    }
+}
+
+impl SceneSource for CachedSource {
+    fn len(&self) -> usize {
+        self.len
+    }
+
+    fn scene(&self, k: usize) -> Result<Arc<SceneData>, DataError> {
+        if k >= self.len {
+            return Err(DataError::Sample(format!("scene {k} of {}", self.len)));
+        }
+        {
+            let cache = self
+                .cache
+                .lock()
+                .map_err(|_| DataError::Sample("scene cache poisoned".into()))?;
+            if let Some(s) = &cache[k] {
+                return Ok(s.clone());
+            }
+        }
+        // Load outside the lock: loading is slow and only this thread asks for scene k here.
+        let scene = (self.load)(k)?;
+        scene.validate()?;
+        let scene = Arc::new(scene);
+        let mut cache = self
+            .cache
+            .lock()
+            .map_err(|_| DataError::Sample("scene cache poisoned".into()))?;
+        cache[k] = Some(scene.clone());
+        Ok(scene)
+    }
+}
+
+/// What a sample looks like. Defaults are the paper's (DTU at 160x128, 7 views).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SampleConfig {
+    /// Views per sample: the reference and its first `views − 1` sources from pair.txt
+    /// (paper: 7). References with fewer sources are skipped.
+    pub views: usize,
+    /// Crop width in pixels, a multiple of 4 (paper: 160, the whole DTU training image).
+    pub crop_width: usize,
+    /// Crop height in pixels, a multiple of 4 (paper: 128).
+    pub crop_height: usize,
+    /// Training crops at a random position (true) or centred (false). Validation always
+    /// crops centred, so that its samples are the same at every evaluation.
+    pub random_crop: bool,
+}
+
+impl Default for SampleConfig {
+    fn default() -> Self {
+        Self {
+            views: 7,
+            crop_width: 160,
+            crop_height: 128,
+            random_crop: true,
+        }
+    }
+}
+
+impl SampleConfig {
+    /// Rejects values no sample can have.
+    pub fn validate(&self) -> Result<(), DataError> {
+        if self.views < 2 {
+            return Err(DataError::Sample(format!(
+                "sample.views = {}: a sample needs the reference and at least one source",
+                self.views
+            )));
+        }
+        if self.crop_width == 0
+            || self.crop_height == 0
+            || !self.crop_width.is_multiple_of(4)
+            || !self.crop_height.is_multiple_of(4)
+        {
+            return Err(DataError::Sample(format!(
+                "sample crop {}x{}: width and height must be positive multiples of 4 (the regulariser pools twice)",
+                self.crop_width, self.crop_height
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// The hypotheses of every sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HypothesisSpec {
+    /// Planes per sample (paper: 192 for training).
+    pub depth_num: usize,
+    /// Uniform in depth or in inverse depth over the reference's range.
+    pub sampling: DepthSampling,
+}
+
+/// Which reference of which scene, swept in which order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct SampleKey {
+    /// Index into the [`SceneSource`].
+    pub scene: usize,
+    /// Index into the scene's views.
+    pub reference: usize,
+    /// Sweep far to near instead of near to far.
+    pub reversed: bool,
+}
+
+/// How validation samples are held out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "by", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ValSplit {
+    /// The last `count` scenes are for validation only (nothing of them is trained on).
+    Scenes { count: usize },
+    /// In every scene, reference views `every − 1, 2·every − 1, …` are validation references
+    /// (their images still serve as sources of training samples).
+    Views { every: usize },
+    /// No validation.
+    None,
+}
+
+impl Default for ValSplit {
+    fn default() -> Self {
+        ValSplit::Scenes { count: 1 }
+    }
+}
+
+/// One cropped sample, ready to collate.
+#[derive(Debug, Clone)]
+pub struct Sample {
+    /// `V` cropped images, the reference first.
+    pub images: Vec<RgbImage>,
+    /// Cameras of the cropped images.
+    pub cameras: Vec<Camera>,
+    /// Planes in sweep order.
+    pub hypotheses: DepthHypotheses,
+    /// Cropped GT depth of the reference (0 where unknown).
+    pub gt: DepthMap,
+}
+
+fn crop<T: Clone>(
+    grid: &awmvs_core::Grid<T>,
+    x0: usize,
+    y0: usize,
+    w: usize,
+    h: usize,
+) -> awmvs_core::Grid<T> {
+    awmvs_core::Grid::from_fn(w, h, |c, r| grid.at(x0 + c, y0 + r).clone())
+}
+
+/// Builds sample `key` of `scene` with the crop window's top-left corner at `origin`.
+pub fn make_sample(
+    scene: &SceneData,
+    key: SampleKey,
+    cfg: &SampleConfig,
+    hyp: &HypothesisSpec,
+    origin: (usize, usize),
+) -> Result<Sample, DataError> {
+    let bad = |m: String| DataError::Scene {
+        scene: scene.name.clone(),
+        message: m,
+    };
+    let r = key.reference;
+    let reference = scene
+        .views
+        .get(r)
+        .ok_or_else(|| bad(format!("no view {r}")))?;
+    let sources = scene.sources.get(r).map(Vec::as_slice).unwrap_or_default();
+    if sources.len() + 1 < cfg.views {
+        return Err(bad(format!(
+            "view {r} has {} sources, the sample config wants {}",
+            sources.len(),
+            cfg.views - 1
+        )));
+    }
+    let gt_full = reference
+        .depth
+        .as_ref()
+        .ok_or_else(|| bad(format!("view {r} has no GT depth")))?;
+    let (w, h) = reference.image.dims();
+    let (cw, ch) = (cfg.crop_width, cfg.crop_height);
+    let (x0, y0) = origin;
+    if x0 + cw > w || y0 + ch > h {
+        return Err(bad(format!(
+            "a {cw}x{ch} crop at ({x0}, {y0}) does not fit the {w}x{h} images: lower sample.crop_width/crop_height"
+        )));
+    }
+    let ids = std::iter::once(r).chain(sources.iter().copied().take(cfg.views - 1));
+    let (mut images, mut cameras) = (Vec::new(), Vec::new());
+    for i in ids {
+        let v = &scene.views[i];
+        images.push(crop(&v.image, x0, y0, cw, ch));
+        cameras.push(v.camera.cropped(x0 as f64, y0 as f64));
+    }
+    let gt = crop(gt_full, x0, y0, cw, ch).map(|d| {
+        if DepthMap::is_valid_depth(*d) {
+            *d
+        } else {
+            0.0
+        }
+    });
+    let hypotheses =
+        DepthHypotheses::new(reference.range, hyp.depth_num, hyp.sampling, key.reversed)?;
+    Ok(Sample {
+        images,
+        cameras,
+        hypotheses,
+        gt,
+    })
+}
+
+/// Stacks samples into a batch with per-image standardised images and the GT depth.
+///
+/// # Shapes
+/// `n` samples of `V` views `H x W` → images `[n, V, 3, H, W]`, hypotheses `[n, D]`,
+/// GT `[n, H, W]` (0 where unknown)
+pub fn collate(samples: &[Sample], device: &Device) -> Result<(MvsBatch, Tensor<3>), DataError> {
+    let first = samples
+        .first()
+        .ok_or_else(|| DataError::Sample("cannot collate an empty batch".into()))?;
+    let v = first.images.len();
+    let (w, h) = first.gt.dims();
+    let mut pixels = Vec::with_capacity(samples.len() * v * 3 * h * w);
+    let mut gt = Vec::with_capacity(samples.len() * h * w);
+    for s in samples {
+        if s.images.len() != v || s.images.iter().any(|i| i.dims() != (w, h)) {
+            return Err(DataError::Sample(
+                "samples of one batch must have the same number of views and size".into(),
+            ));
+        }
+        for img in &s.images {
+            for ch in 0..3 {
+                pixels.extend(img.data().iter().map(|p| f32::from(p[ch])));
+            }
+        }
+        gt.extend_from_slice(s.gt.data());
+    }
+    let n = samples.len();
+    let images = standardize(Tensor::from_data(
+        TensorData::new(pixels, [n, v, 3, h, w]),
+        device,
+    ));
+    let sets: Vec<DepthHypotheses> = samples.iter().map(|s| s.hypotheses.clone()).collect();
+    let hypotheses = HypothesisPlanes::from_hypotheses(&sets, device)?;
+    let cameras = samples.iter().map(|s| s.cameras.clone()).collect();
+    let batch = MvsBatch::new(images, cameras, hypotheses)?;
+    let gt = Tensor::from_data(TensorData::new(gt, [n, h, w]), device);
+    Ok((batch, gt))
+}
+
+/// A stateless 64-bit mix of words (SplitMix64 finaliser), for per-step RNG seeds.
+pub fn mix_seed(words: &[u64]) -> u64 {
+    let mut x = 0x9e37_79b9_7f4a_7c15u64;
+    for &w in words {
+        x ^= w;
+        x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        x ^= x >> 31;
+    }
+    x
+}
+
+/// Tags separating the RNG streams derived from one seed.
+const STREAM_ORDER: u64 = 0x006f_7264_6572;
+const STREAM_CROP: u64 = 0x6372_6f70;
+
+/// The samples of one split of a source, and how to draw them.
+pub struct SampleSet {
+    source: Arc<dyn SceneSource>,
+    keys: Vec<SampleKey>,
+    cfg: SampleConfig,
+    hyp: HypothesisSpec,
+}
+
+impl std::fmt::Debug for SampleSet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SampleSet")
+            .field("samples", &self.keys.len())
+            .field("cfg", &self.cfg)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Whether view `r` can be the reference of a sample of `views` views.
+fn usable(scene: &SceneData, r: usize, views: usize) -> bool {
+    scene.views[r].depth.is_some() && scene.sources[r].len() + 1 >= views
+}
+
+impl SampleSet {
+    /// Splits `source` into training and validation sets.
+    ///
+    /// Training samples come in both sweep directions when `both_directions` (D²HC); validation
+    /// samples sweep near to far only, as at test time. Loads every scene (to read its pair
+    /// list), so the cache is warm afterwards.
+    pub fn split(
+        source: Arc<dyn SceneSource>,
+        split: ValSplit,
+        cfg: &SampleConfig,
+        hyp: HypothesisSpec,
+        both_directions: bool,
+    ) -> Result<(Self, Self), DataError> {
+        cfg.validate()?;
+        let n = source.len();
+        if let ValSplit::Scenes { count } = split
+            && count >= n
+        {
+            return Err(DataError::Sample(format!(
+                "the validation split holds out {count} scenes but there are only {n}: nothing is left to train on"
+            )));
+        }
+        if let ValSplit::Views { every } = split
+            && every < 2
+        {
+            return Err(DataError::Sample(format!(
+                "val split by views every {every}: must be at least 2 (1 would leave nothing to train on)"
+            )));
+        }
+        let (mut train, mut val) = (Vec::new(), Vec::new());
+        for k in 0..n {
+            let scene = source.scene(k)?;
+            for r in 0..scene.views.len() {
+                if !usable(&scene, r, cfg.views) {
+                    continue;
+                }
+                let is_val = match split {
+                    ValSplit::Scenes { count } => k >= n - count,
+                    ValSplit::Views { every } => r % every == every - 1,
+                    ValSplit::None => false,
+                };
+                let key = |reversed| SampleKey {
+                    scene: k,
+                    reference: r,
+                    reversed,
+                };
+                if is_val {
+                    val.push(key(false));
+                } else {
+                    train.push(key(false));
+                    if both_directions {
+                        train.push(key(true));
+                    }
+                }
+            }
+        }
+        if train.is_empty() {
+            return Err(DataError::Sample(format!(
+                "no training samples: no reference view with GT depth and at least {} sources (sample.views = {}) outside the validation split",
+                cfg.views - 1,
+                cfg.views
+            )));
+        }
+        let make = |keys| Self {
+            source: source.clone(),
+            keys,
+            cfg: cfg.clone(),
+            hyp,
+        };
+        Ok((make(train), make(val)))
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.keys.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.keys.is_empty()
+    }
+
+    /// All sample keys, in enumeration order.
+    pub fn keys(&self) -> &[SampleKey] {
+        &self.keys
+    }
+
+    /// The sample order of epoch `epoch`: a permutation of `0..len()` drawn from `seed`.
+    pub fn epoch_order(&self, seed: u64, epoch: u64) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..self.keys.len()).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(&[seed, STREAM_ORDER, epoch]));
+        order.shuffle(&mut rng);
+        order
+    }
+
+    /// Sample `index`, cropped at random (if configured) from the stream of `(seed, step, slot)`,
+    /// else centred.
+    pub fn sample(
+        &self,
+        index: usize,
+        random: Option<(u64, u64, usize)>,
+    ) -> Result<Sample, DataError> {
+        let key = *self
+            .keys
+            .get(index)
+            .ok_or_else(|| DataError::Sample(format!("sample {index} of {}", self.keys.len())))?;
+        let scene = self.source.scene(key.scene)?;
+        let (w, h) = scene.views[key.reference].image.dims();
+        let (cw, ch) = (self.cfg.crop_width, self.cfg.crop_height);
+        if cw > w || ch > h {
+            return Err(DataError::Scene {
+                scene: scene.name.clone(),
+                message: format!(
+                    "images are {w}x{h}, smaller than the {cw}x{ch} crop: lower sample.crop_width/crop_height"
+                ),
+            });
+        }
+        let origin = match random {
+            Some((seed, step, slot)) if self.cfg.random_crop => {
+                let mut rng =
+                    ChaCha8Rng::seed_from_u64(mix_seed(&[seed, STREAM_CROP, step, slot as u64]));
+                (rng.random_range(0..=w - cw), rng.random_range(0..=h - ch))
+            }
+            _ => ((w - cw) / 2, (h - ch) / 2),
+        };
+        make_sample(&scene, key, &self.cfg, &self.hyp, origin)
+    }
+
+    /// Samples `indices` collated into a batch on `device`; `random` as in [`SampleSet::sample`]
+    /// with the slot being the position in `indices`.
+    ///
+    /// # Shapes
+    /// see [`collate`]
+    pub fn batch(
+        &self,
+        indices: &[usize],
+        random: Option<(u64, u64)>,
+        device: &Device,
+    ) -> Result<(MvsBatch, Tensor<3>), DataError> {
+        let samples = indices
+            .iter()
+            .enumerate()
+            .map(|(slot, &i)| self.sample(i, random.map(|(seed, step)| (seed, step, slot))))
+            .collect::<Result<Vec<_>, _>>()?;
+        collate(&samples, device)
+    }
+}

@@ -1,0 +1,42 @@
+//! Synthetic training scenes for the training tests (awmvs-synth is a dev-dependency only).
+#![allow(dead_code)]
+
+use awmvs_net::data::{CachedSource, DataError, SceneData, SceneSource, ViewData};
+use awmvs_synth::{SynthConfig, generate, scene_seed};
+use std::sync::Arc;
+
+/// `n` scenes of `views` views at `width`x`height`, scene `k` from `scene_seed(seed, k)`.
+pub fn synthetic_source(
+    n: usize,
+    views: usize,
+    width: usize,
+    height: usize,
+    seed: u64,
+) -> Arc<dyn SceneSource> {
+    Arc::new(CachedSource::new(n, move |k| {
+        let cfg = SynthConfig {
+            seed: scene_seed(seed, k),
+            num_views: views,
+            width,
+            height,
+            ..SynthConfig::default()
+        };
+        let s = generate(&cfg).map_err(|e| DataError::Sample(e.to_string()))?;
+        Ok(SceneData {
+            name: format!("synthetic #{k}"),
+            views: (0..s.cameras.len())
+                .map(|i| ViewData {
+                    image: s.images[i].clone(),
+                    camera: s.cameras[i],
+                    depth: Some(s.depths[i].clone()),
+                    range: s.depth_ranges[i],
+                })
+                .collect(),
+            sources: s
+                .pairs
+                .iter()
+                .map(|p| p.iter().map(|(v, _)| *v).collect())
+                .collect(),
+        })
+    }))
+}
