@@ -32,6 +32,31 @@ fn grid<T>(path: &Path, w: u32, h: u32, data: Vec<T>) -> Result<Grid<T>, IoError
     })
 }
 
+/// Resizes an RGB image to `width x height` with a triangle (bilinear, antialiased when
+/// shrinking) filter.
+///
+/// The `image` crate maps pixel centres as `u' + ½ = (u + ½)·s`, the same map as
+/// `Camera::resized`, so a camera resized with the same sizes stays consistent with the image.
+/// Returns `None` for a zero size.
+pub fn resize_rgb8(image: &RgbImage, width: usize, height: usize) -> Option<RgbImage> {
+    if width == 0 || height == 0 || image.width() == 0 || image.height() == 0 {
+        return None;
+    }
+    if image.dims() == (width, height) {
+        return Some(image.clone());
+    }
+    let flat: Vec<u8> = image.data().iter().flatten().copied().collect();
+    let src = image::RgbImage::from_raw(image.width() as u32, image.height() as u32, flat)?;
+    let out = image::imageops::resize(
+        &src,
+        width as u32,
+        height as u32,
+        image::imageops::FilterType::Triangle,
+    );
+    let px = out.pixels().map(|p| p.0).collect();
+    Grid::from_vec(width, height, px)
+}
+
 /// Reads a PNG or JPEG as 8-bit RGB: grey is replicated, 16-bit is rounded to 8-bit,
 /// alpha is dropped.
 pub fn read_rgb8(path: &Path) -> Result<RgbImage, IoError> {
@@ -136,6 +161,20 @@ pub fn write_jpeg_rgb8(path: &Path, image: &RgbImage, quality: u8) -> Result<(),
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn resize_follows_the_pixel_centre_map() {
+        // A linear ramp v = 3u: after halving, pixel c' sits at u = 2c' + ½, so v = 6c' + 1.5.
+        let img = RgbImage::from_fn(64, 8, |c, _| [(3 * c) as u8, 0, 0]);
+        let small = resize_rgb8(&img, 32, 4).unwrap();
+        for c in 2..30 {
+            let want = 6.0 * c as f64 + 1.5;
+            let got = f64::from(small.at(c, 1)[0]);
+            assert!((got - want).abs() <= 1.0, "pixel {c}: {got} vs {want}");
+        }
+        assert!(resize_rgb8(&img, 0, 4).is_none());
+        assert_eq!(resize_rgb8(&img, 64, 8).unwrap(), img);
+    }
     use super::*;
 
     fn test_image() -> RgbImage {

@@ -20,7 +20,8 @@ pub mod ply;
 pub use ply::{PlyFormat, PointCloud, encode_ply, parse_ply, read_ply, write_ply};
 pub mod image;
 pub use image::{
-    image_dims, read_gray16, read_rgb8, write_jpeg_rgb8, write_png_gray8, write_png_rgb8,
+    image_dims, read_gray16, read_rgb8, resize_rgb8, write_jpeg_rgb8, write_png_gray8,
+    write_png_rgb8,
 };
 pub mod layout;
 pub use layout::{
