@@ -39,32 +39,48 @@ pub struct RoundTrip {
     pub depth: f64,
 }
 
-/// The precomputed geometry of one (reference, source) camera pair.
+/// The precomputed geometry of one (reference, source) camera pair: the round trip folded
+/// into two affine maps, so that each pixel costs two 3x3 products and one bilinear sample.
 #[derive(Debug, Clone, Copy)]
 pub struct PairGeometry {
-    /// Reference camera frame → source camera frame.
-    r_rs: DMat3,
-    t_rs: DVec3,
-    k_s: DMat3,
-    k_s_inv: DMat3,
-    /// Source camera frame → reference camera frame.
-    r_sr: DMat3,
-    t_sr: DVec3,
-    k_r: DMat3,
+    /// Reference camera frame → source homogeneous pixel: `K_s (R_rs x + t_rs)`.
+    fwd: DMat3,
+    fwd_t: DVec3,
+    /// z in the source camera frame: third row of `R_rs`, and `t_rs.z`.
+    fwd_z: DVec3,
+    fwd_tz: f64,
+    /// Third row of `K_s⁻¹`: the z of the source ray of a pixel `(u, v, 1)`.
+    inv_z: DVec3,
+    /// Source pixel `(u, v, 1)` → reference homogeneous pixel, per unit of `d_src / ray.z`:
+    /// `K_r R_sr K_s⁻¹`, and the constant `K_r t_sr`.
+    back: DMat3,
+    back_t: DVec3,
+    /// z in the reference camera frame: third row of `R_sr K_s⁻¹`, and `t_sr.z`.
+    back_z: DVec3,
+    back_tz: f64,
+    /// `inv_z == (0, 0, 1)` (every `K` with last row `0 0 1`): source rays have z = 1.
+    unit_ray_z: bool,
 }
 
 impl PairGeometry {
     pub fn new(reference: &Camera, source: &Camera) -> Self {
         let (r_rs, t_rs) = reference.relative_pose_to(source);
         let (r_sr, t_sr) = source.relative_pose_to(reference);
+        let k_s = source.k();
+        let k_s_inv = source.k_inv();
+        let k_r = reference.k();
+        let r_sr_kinv = r_sr * k_s_inv;
         Self {
-            r_rs,
-            t_rs,
-            k_s: source.k(),
-            k_s_inv: source.k_inv(),
-            r_sr,
-            t_sr,
-            k_r: reference.k(),
+            fwd: k_s * r_rs,
+            fwd_t: k_s * t_rs,
+            fwd_z: r_rs.row(2),
+            fwd_tz: t_rs.z,
+            inv_z: k_s_inv.row(2),
+            back: k_r * r_sr_kinv,
+            back_t: k_r * t_sr,
+            back_z: r_sr_kinv.row(2),
+            back_tz: t_sr.z,
+            unit_ray_z: k_s_inv.row(2) == DVec3::Z,
         }
     }
 
@@ -72,25 +88,71 @@ impl PairGeometry {
     /// it fails (behind a camera, outside the source image, a hole in the source depth).
     #[inline]
     pub fn round_trip(&self, x_ref: DVec3, source_depth: &DepthMap) -> Option<RoundTrip> {
-        let xs = self.r_rs * x_ref + self.t_rs;
-        if xs.z.is_nan() || xs.z <= 0.0 {
+        let zs = self.fwd_z.dot(x_ref) + self.fwd_tz;
+        if zs.is_nan() || zs <= 0.0 {
             return None;
         }
-        let h = self.k_s * xs;
-        let (u, v) = (h.x / h.z, h.y / h.z);
-        let d_src = source_depth.sample_bilinear(u, v)?;
-        let q = self.k_s_inv * DVec3::new(u, v, 1.0);
-        let xs2 = q * (d_src / q.z);
-        let xr = self.r_sr * xs2 + self.t_sr;
-        if xr.z.is_nan() || xr.z <= 0.0 {
+        let h = self.fwd * x_ref + self.fwd_t;
+        // One division per projection: a reciprocal and two products.
+        let inv = 1.0 / h.z;
+        let (u, v) = (h.x * inv, h.y * inv);
+        let d_src = sample_bilinear(source_depth, u, v)?;
+        let p = DVec3::new(u, v, 1.0);
+        let s = if self.unit_ray_z {
+            d_src
+        } else {
+            d_src / self.inv_z.dot(p)
+        };
+        let zr = s * self.back_z.dot(p) + self.back_tz;
+        if zr.is_nan() || zr <= 0.0 {
             return None;
         }
-        let hr = self.k_r * xr;
+        let hr = (self.back * p) * s + self.back_t;
+        let inv_r = 1.0 / hr.z;
         Some(RoundTrip {
-            pixel: DVec2::new(hr.x / hr.z, hr.y / hr.z),
-            depth: xr.z,
+            pixel: DVec2::new(hr.x * inv_r, hr.y * inv_r),
+            depth: zr,
         })
     }
+}
+
+/// [`DepthMap::sample_bilinear`], same semantics and the same arithmetic (so bit-identical
+/// results), written for the inner loop: one bounds test instead of four.
+#[inline]
+pub fn sample_bilinear(depth: &DepthMap, u: f64, v: f64) -> Option<f64> {
+    let (w, h) = depth.dims();
+    // Also rejects NaN and negative coordinates.
+    if !(u >= 0.0 && v >= 0.0) {
+        return None;
+    }
+    // Truncation is the floor for u, v >= 0 (and much cheaper than `floor` without SSE4.1).
+    let (c0, r0) = (u as usize, v as usize);
+    // Also rejects +inf (saturated to usize::MAX).
+    if c0 >= w || r0 >= h {
+        return None;
+    }
+    let (c0f, r0f) = (c0 as f64, r0 as f64);
+    let (fu, fv) = (u - c0f, v - r0f);
+    let c1 = c0 + usize::from(fu > 0.0);
+    let r1 = r0 + usize::from(fv > 0.0);
+    if c1 >= w || r1 >= h {
+        return None;
+    }
+    let data = depth.data();
+    // A depth is valid iff it is positive and finite, i.e. its bits lie in (0, +inf): one
+    // unsigned comparison each, combined without branches.
+    let ok = |d: f32| d.to_bits().wrapping_sub(1) < f32::INFINITY.to_bits() - 1;
+    let (d00, d10) = (data[r0 * w + c0], data[r0 * w + c1]);
+    let (d01, d11) = (data[r1 * w + c0], data[r1 * w + c1]);
+    if !(ok(d00) & ok(d10) & ok(d01) & ok(d11)) {
+        return None;
+    }
+    Some(
+        (1.0 - fu) * (1.0 - fv) * f64::from(d00)
+            + fu * (1.0 - fv) * f64::from(d10)
+            + (1.0 - fu) * fv * f64::from(d01)
+            + fu * fv * f64::from(d11),
+    )
 }
 
 /// The reference-camera-frame point of pixel `(c, r)` at z-depth `d` (as
@@ -202,8 +264,8 @@ impl Consistency {
     pub fn passes(&self, c: usize, r: usize) -> bool {
         self.counts(c, r)
             .iter()
-            .zip(self.levels())
-            .any(|(&n, level)| u32::from(n) >= level)
+            .enumerate()
+            .any(|(k, &n)| u32::from(n) >= self.min_level + k as u32)
     }
 
     /// The geometric mask: [`Self::passes`] for every pixel.
@@ -244,8 +306,7 @@ pub fn check_consistency(
         .map(|s| (PairGeometry::new(reference.camera, s.camera), s.depth))
         .collect();
     let k_inv = reference.camera.k_inv();
-    let limits = levels.limits();
-    let (loose_px, loose_rel) = limits[nl - 1];
+    let limits = RowLimits::new(&levels);
     let mut counts = vec![0u8; w * h * nl];
     let mut depth_sum = vec![0.0f64; w * h];
     if w > 0 && h > 0 {
@@ -253,33 +314,17 @@ pub fn check_consistency(
             .par_chunks_mut(w * nl)
             .zip(depth_sum.par_chunks_mut(w))
             .enumerate()
-            .for_each(|(r, (crow, srow))| {
-                let drow = reference.depth.row(r);
-                for c in 0..w {
-                    let d = drow[c];
-                    if !DepthMap::is_valid_depth(d) {
-                        continue;
-                    }
-                    let d = f64::from(d);
-                    let x_ref = ref_point(&k_inv, c, r, d);
-                    let px = DVec2::new(c as f64, r as f64);
-                    let cnt = &mut crow[c * nl..(c + 1) * nl];
-                    for (g, sd) in &pairs {
-                        let Some(rt) = g.round_trip(x_ref, sd) else {
-                            continue;
-                        };
-                        let dist = (rt.pixel - px).length();
-                        let rel = (rt.depth - d).abs() / d;
-                        for (n, &(lp, lr)) in cnt.iter_mut().zip(limits) {
-                            if dist < lp && rel < lr {
-                                *n += 1;
-                            }
-                        }
-                        if dist < loose_px && rel < loose_rel {
-                            srow[c] += rt.depth;
-                        }
-                    }
-                }
+            .for_each_init(RowScratch::default, |scratch, (r, (crow, srow))| {
+                check_row(
+                    reference.depth.row(r),
+                    r,
+                    &k_inv,
+                    &pairs,
+                    &limits,
+                    scratch,
+                    crow,
+                    srow,
+                );
             });
     }
     Ok(Consistency {
@@ -290,4 +335,199 @@ pub fn check_consistency(
         counts,
         depth_sum,
     })
+}
+
+/// The level limits in the form the row kernel compares against.
+struct RowLimits {
+    /// Squared pixel limits, so the kernel needs no square root.
+    px2: Vec<f64>,
+    /// Relative limits; the kernel tests `|d_reproj − d_ref| < rel·d_ref` (no division).
+    rel: Vec<f64>,
+}
+
+impl RowLimits {
+    fn new(levels: &Levels) -> Self {
+        Self {
+            px2: levels.limits().iter().map(|&(p, _)| p * p).collect(),
+            rel: levels.limits().iter().map(|&(_, r)| r).collect(),
+        }
+    }
+}
+
+/// Per-row buffers (structure of arrays over the row's pixels with a depth), reused across
+/// rows by each worker.
+#[derive(Default)]
+struct RowScratch {
+    col: Vec<usize>,
+    d: Vec<f64>,
+    x: Vec<DVec3>,
+    uv: Vec<DVec2>,
+    ds: Vec<f64>,
+    dist2: Vec<f64>,
+    err: Vec<f64>,
+    zr: Vec<f64>,
+    fails: Vec<u32>,
+}
+
+/// The dynamic check of one row, source by source, in three passes over the row's pixels
+/// (project, sample, return and test) so that the arithmetic runs without data-dependent
+/// branches; the same arithmetic as [`PairGeometry::round_trip`], so the same results.
+/// Each agreeing source is counted at the first level it passes (the limits grow with the
+/// level, so it passes every looser one too); the per-level counts are the running sums.
+#[allow(clippy::too_many_arguments)]
+fn check_row(
+    drow: &[f32],
+    r: usize,
+    k_inv: &DMat3,
+    pairs: &[(PairGeometry, &DepthMap)],
+    limits: &RowLimits,
+    sc: &mut RowScratch,
+    crow: &mut [u8],
+    srow: &mut [f64],
+) {
+    let nl = limits.px2.len();
+    sc.col.clear();
+    sc.d.clear();
+    sc.x.clear();
+    for (c, &d) in drow.iter().enumerate() {
+        if DepthMap::is_valid_depth(d) {
+            let d = f64::from(d);
+            sc.col.push(c);
+            sc.d.push(d);
+            sc.x.push(ref_point(k_inv, c, r, d));
+        }
+    }
+    let n = sc.col.len();
+    sc.uv.resize(n, DVec2::ZERO);
+    sc.ds.resize(n, 0.0);
+    sc.dist2.resize(n, 0.0);
+    sc.err.resize(n, 0.0);
+    sc.zr.resize(n, 0.0);
+    sc.fails.resize(n, 0);
+    let y = r as f64;
+    for (g, sd) in pairs {
+        for (uv, &x) in sc.uv.iter_mut().zip(&sc.x) {
+            let zs = g.fwd_z.dot(x) + g.fwd_tz;
+            let h = g.fwd * x + g.fwd_t;
+            let inv = 1.0 / h.z;
+            // Behind the source camera: NaN, which the sampler rejects.
+            *uv = if zs > 0.0 {
+                DVec2::new(h.x * inv, h.y * inv)
+            } else {
+                DVec2::NAN
+            };
+        }
+        for (ds, uv) in sc.ds.iter_mut().zip(&sc.uv) {
+            *ds = sample_bilinear(sd, uv.x, uv.y).unwrap_or(f64::NAN);
+        }
+        for j in 0..n {
+            let (uv, d_src, d) = (sc.uv[j], sc.ds[j], sc.d[j]);
+            let p = DVec3::new(uv.x, uv.y, 1.0);
+            let s = if g.unit_ray_z {
+                d_src
+            } else {
+                d_src / g.inv_z.dot(p)
+            };
+            let zr = s * g.back_z.dot(p) + g.back_tz;
+            let hr = (g.back * p) * s + g.back_t;
+            let inv_r = 1.0 / hr.z;
+            let (dx, dy) = (hr.x * inv_r - sc.col[j] as f64, hr.y * inv_r - y);
+            sc.dist2[j] = dx * dx + dy * dy;
+            sc.err[j] = (zr - d).abs();
+            sc.zr[j] = zr;
+        }
+        // Level by level over the row (vectorises): how many levels each source fails. NaN
+        // (a failed sample) fails every comparison.
+        sc.fails.iter_mut().for_each(|f| *f = 0);
+        for (&p2, &rl) in limits.px2.iter().zip(&limits.rel) {
+            for (((f, &dist2), &err), &d) in
+                sc.fails.iter_mut().zip(&sc.dist2).zip(&sc.err).zip(&sc.d)
+            {
+                *f += u32::from(!((dist2 < p2) & (err < rl * d)));
+            }
+        }
+        for j in 0..n {
+            let (fails, zr) = (sc.fails[j] as usize, sc.zr[j]);
+            if fails < nl && zr > 0.0 {
+                let c = sc.col[j];
+                crow[c * nl + fails] += 1;
+                srow[c] += zr;
+            }
+        }
+    }
+    for &c in &sc.col {
+        let cnt = &mut crow[c * nl..(c + 1) * nl];
+        for k in 1..nl {
+            cnt[k] += cnt[k - 1];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_bilinear_sampling_is_bit_identical_to_the_core_one() {
+        let mut d = DepthMap::from_fn(7, 5, |c, r| 1.0 + 0.37 * c as f32 + 0.11 * (r * r) as f32);
+        *d.at_mut(3, 2) = 0.0;
+        *d.at_mut(5, 4) = f32::NAN;
+        *d.at_mut(1, 1) = f32::INFINITY;
+        *d.at_mut(4, 0) = -2.0;
+        *d.at_mut(0, 3) = f32::from_bits(1); // the smallest subnormal: a (tiny) valid depth
+        *d.at_mut(6, 2) = -0.0;
+        let mut state = 12345u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut coords: Vec<(f64, f64)> = (0..20000)
+            .map(|_| (next() * 9.0 - 1.0, next() * 7.0 - 1.0))
+            .collect();
+        coords.extend([
+            (6.0, 4.0),
+            (6.0, 0.0),
+            (0.0, 4.0),
+            (2.0, 3.0),
+            (6.0 + 1e-12, 1.0),
+            (f64::NAN, 1.0),
+            (1.0, f64::INFINITY),
+            (1e300, 1.0),
+            (-0.0, 0.0),
+        ]);
+        for (u, v) in coords {
+            let a = sample_bilinear(&d, u, v);
+            let b = d.sample_bilinear(u, v);
+            assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "({u}, {v})");
+        }
+    }
+
+    #[test]
+    fn round_trip_of_a_consistent_point_returns_to_its_pixel() {
+        let k = awmvs_core::camera::mat3_from_rows([
+            [300.0, 0.0, 80.0],
+            [0.0, 310.0, 60.0],
+            [0.0, 0.0, 1.0],
+        ]);
+        let target = DVec3::new(0.0, 0.0, 4.0);
+        let a = Camera::look_at(k, DVec3::ZERO, target, DVec3::Y).unwrap();
+        let b = Camera::look_at(k, DVec3::new(0.6, -0.2, 0.1), target, DVec3::Y).unwrap();
+        // The source sees the plane z = 4 (world); its depth map is exact.
+        let depth_b = DepthMap::from_fn(160, 120, |c, r| {
+            let ray = b.back_project(DVec2::new(c as f64, r as f64), 1.0) - b.center();
+            ((4.0 - b.center().z) / ray.z * b.world_to_camera(b.center() + ray).z) as f32
+        });
+        let g = PairGeometry::new(&a, &b);
+        let x_ref = a.back_project_camera(DVec2::new(70.0, 50.0), 4.0);
+        let rt = g.round_trip(x_ref, &depth_b).unwrap();
+        assert!(
+            (rt.pixel - DVec2::new(70.0, 50.0)).length() < 0.05,
+            "{rt:?}"
+        );
+        assert!((rt.depth - 4.0).abs() < 1e-3, "{rt:?}");
+        // Behind the source camera: no round trip.
+        assert!(g.round_trip(DVec3::new(0.0, 0.0, -1.0), &depth_b).is_none());
+    }
 }

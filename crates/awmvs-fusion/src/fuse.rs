@@ -230,6 +230,58 @@ impl Emitter<'_> {
     }
 }
 
+impl<'a> Emitter<'a> {
+    fn new(view: &'a FusionView, stride: usize, with_colors: bool) -> Self {
+        Self {
+            view,
+            stride,
+            with_colors,
+            points: Vec::new(),
+            colors: Vec::new(),
+            num_views: Vec::new(),
+        }
+    }
+
+    fn append(&mut self, mut other: Self) {
+        self.points.append(&mut other.points);
+        self.colors.append(&mut other.colors);
+        self.num_views.append(&mut other.num_views);
+    }
+}
+
+/// Runs `decide(c, r) -> (mask bits, Some((depth, views)) for a point)` over every pixel,
+/// rows in parallel, and collects the mask and the points in row-major order.
+fn emit<'a>(
+    view: &'a FusionView,
+    stride: usize,
+    with_colors: bool,
+    decide: impl Fn(usize, usize) -> (u8, Option<(f64, f32)>) + Sync,
+) -> (Vec<u8>, Emitter<'a>) {
+    let (w, h) = view.depth.dims();
+    let rows: Vec<(Vec<u8>, Emitter<'a>)> = (0..h)
+        .into_par_iter()
+        .map(|r| {
+            let mut mask = vec![0u8; w];
+            let mut e = Emitter::new(view, stride, with_colors);
+            for (c, m) in mask.iter_mut().enumerate() {
+                let (bits, point) = decide(c, r);
+                *m = bits;
+                if let Some((depth, views)) = point {
+                    e.push(c, r, depth, views);
+                }
+            }
+            (mask, e)
+        })
+        .collect();
+    let mut mask = Vec::with_capacity(w * h);
+    let mut all = Emitter::new(view, stride, with_colors);
+    for (m, e) in rows {
+        mask.extend_from_slice(&m);
+        all.append(e);
+    }
+    (mask, all)
+}
+
 fn finish(
     view: &FusionView,
     sources: &[&FusionView],
@@ -297,39 +349,22 @@ pub fn fuse_view(
     }
     let src: Vec<DepthView<'_>> = sources.iter().map(|s| s.depth_view()).collect();
     let cons = check_consistency(view.depth_view(), &src, cfg)?;
-    let (w, h) = view.depth.dims();
-    let mut mask = vec![0u8; w * h];
-    let mut e = Emitter {
-        view,
-        stride: cfg.stride,
-        with_colors,
-        points: Vec::new(),
-        colors: Vec::new(),
-        num_views: Vec::new(),
-    };
-    for r in 0..h {
-        for c in 0..w {
-            let d = *view.depth.at(c, r);
-            if !DepthMap::is_valid_depth(d) {
-                continue;
-            }
-            let photo = view.photo_ok(c, r, cfg.conf_threshold);
-            let geo = cons.passes(c, r);
-            let mut m = MASK_VALID;
-            if photo {
-                m |= MASK_PHOTO;
-            }
-            if geo {
-                m |= MASK_GEO;
-            }
-            if photo && geo {
-                m |= MASK_FINAL;
-                let fused = cons.fused_depth(c, r, f64::from(d));
-                e.push(c, r, fused, f32::from(cons.loosest_count(c, r)) + 1.0);
-            }
-            mask[r * w + c] = m;
+    let (mask, e) = emit(view, cfg.stride, with_colors, |c, r| {
+        let d = *view.depth.at(c, r);
+        if !DepthMap::is_valid_depth(d) {
+            return (0, None);
         }
-    }
+        let photo = view.photo_ok(c, r, cfg.conf_threshold);
+        let geo = cons.passes(c, r);
+        let m = MASK_VALID | if photo { MASK_PHOTO } else { 0 } | if geo { MASK_GEO } else { 0 };
+        if photo && geo {
+            let fused = cons.fused_depth(c, r, f64::from(d));
+            let views = f32::from(cons.loosest_count(c, r)) + 1.0;
+            (m | MASK_FINAL, Some((fused, views)))
+        } else {
+            (m, None)
+        }
+    });
     Ok(finish(view, sources, mask, e, Vec::new()))
 }
 
@@ -571,34 +606,22 @@ fn fuse_visibility(
         .par_iter()
         .enumerate()
         .map(|(i, v)| {
-            let (w, h) = v.depth.dims();
-            let mut mask = vec![0u8; w * h];
-            let mut e = Emitter {
-                view: v,
-                stride: cfg.stride,
-                with_colors,
-                points: Vec::new(),
-                colors: Vec::new(),
-                num_views: Vec::new(),
-            };
-            for r in 0..h {
-                for c in 0..w {
-                    if !DepthMap::is_valid_depth(*v.depth.at(c, r)) {
-                        continue;
-                    }
-                    let mut m = MASK_VALID;
-                    if DepthMap::is_valid_depth(*photo[i].at(c, r)) {
-                        m |= MASK_PHOTO;
-                    }
-                    let d = *current[i].at(c, r);
-                    if DepthMap::is_valid_depth(d) {
-                        m |= MASK_GEO | MASK_FINAL;
-                        let n = agreeing.get(i).map_or(0.0, |a| f32::from(*a.at(c, r)));
-                        e.push(c, r, f64::from(d), n + 1.0);
-                    }
-                    mask[r * w + c] = m;
+            let (mask, e) = emit(v, cfg.stride, with_colors, |c, r| {
+                if !DepthMap::is_valid_depth(*v.depth.at(c, r)) {
+                    return (0, None);
                 }
-            }
+                let mut m = MASK_VALID;
+                if DepthMap::is_valid_depth(*photo[i].at(c, r)) {
+                    m |= MASK_PHOTO;
+                }
+                let d = *current[i].at(c, r);
+                if DepthMap::is_valid_depth(d) {
+                    let n = agreeing.get(i).map_or(0.0, |a| f32::from(*a.at(c, r)));
+                    (m | MASK_GEO | MASK_FINAL, Some((f64::from(d), n + 1.0)))
+                } else {
+                    (m, None)
+                }
+            });
             finish(v, &sources[i], mask, e, Vec::new())
         })
         .collect()

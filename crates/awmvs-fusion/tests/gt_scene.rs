@@ -5,7 +5,8 @@ mod common;
 
 use awmvs_core::{DepthMap, Grid};
 use awmvs_fusion::{
-    FusionConfig, FusionMethod, FusionResult, FusionView, MASK_GEO, MASK_VALID, fuse_scene,
+    DepthView, FusionConfig, FusionMethod, FusionResult, FusionView, MASK_GEO, MASK_VALID,
+    PairGeometry, check_consistency, fuse_scene,
 };
 use common::*;
 
@@ -301,4 +302,91 @@ fn views_of_different_sizes_are_handled_per_view() {
         "{:?}",
         r.views[1].notes
     );
+}
+
+/// The row kernel of `check_consistency` (batched, branch-free, squared distances, no
+/// divisions) against the textbook per-pixel loop over `PairGeometry::round_trip` with
+/// `‖Δp‖ < i/4` and `|Δd|/d < i/1300`, on noisy depths with outliers and holes: identical
+/// counts at every level and the same depth sums.
+#[test]
+fn batched_kernel_matches_the_textbook_check() {
+    let s = scene(9, 5, 120, 96);
+    let mut state = 7u64;
+    let mut next = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let depths: Vec<DepthMap> = s
+        .depths
+        .iter()
+        .map(|d| {
+            d.map(|&z| {
+                let x = next();
+                if x < 0.03 {
+                    0.0
+                } else if x < 0.08 {
+                    z * (0.8 + 0.4 * next() as f32)
+                } else {
+                    z * (1.0 + 0.004 * (next() as f32 - 0.5))
+                }
+            })
+        })
+        .collect();
+    let cfg = FusionConfig::default();
+    for reference in 0..5 {
+        let srcs: Vec<usize> = (0..5).filter(|&v| v != reference).collect();
+        let dv = |v: usize| DepthView {
+            camera: &s.cameras[v],
+            depth: &depths[v],
+        };
+        let sv: Vec<DepthView<'_>> = srcs.iter().map(|&v| dv(v)).collect();
+        let cons = check_consistency(dv(reference), &sv, &cfg).unwrap();
+        let geo: Vec<PairGeometry> = srcs
+            .iter()
+            .map(|&v| PairGeometry::new(&s.cameras[reference], &s.cameras[v]))
+            .collect();
+        let (w, h) = depths[reference].dims();
+        let mut agreeing = 0usize;
+        for r in 0..h {
+            for c in 0..w {
+                let d = *depths[reference].at(c, r);
+                let mut want = [0u8; 9];
+                let mut sum = 0.0;
+                if DepthMap::is_valid_depth(d) {
+                    let d = f64::from(d);
+                    let x = s.cameras[reference]
+                        .back_project_camera(awmvs_core::DVec2::new(c as f64, r as f64), d);
+                    for (g, &v) in geo.iter().zip(&srcs) {
+                        let Some(rt) = g.round_trip(x, &depths[v]) else {
+                            continue;
+                        };
+                        let dist = (rt.pixel - awmvs_core::DVec2::new(c as f64, r as f64)).length();
+                        let rel = (rt.depth - d).abs() / d;
+                        for (k, n) in want.iter_mut().enumerate() {
+                            let i = (k + 2) as f64;
+                            if dist < i / 4.0 && rel < i / 1300.0 {
+                                *n += 1;
+                            }
+                        }
+                        if dist < 2.5 && rel < 10.0 / 1300.0 {
+                            sum += rt.depth;
+                            agreeing += 1;
+                        }
+                    }
+                }
+                assert_eq!(
+                    cons.counts(c, r),
+                    want.as_slice(),
+                    "view {reference} ({c}, {r})"
+                );
+                assert!((cons.depth_sum(c, r) - sum).abs() <= 1e-12 * sum.max(1.0));
+            }
+        }
+        assert!(
+            agreeing > 1000,
+            "view {reference}: only {agreeing} agreeing pairs"
+        );
+    }
 }
