@@ -1,0 +1,363 @@
+//! Depth maps for the views of a scene: view selection from pair.txt, resize and centre-crop to
+//! a multiple of 4 with K adjusted, streaming inference, and the files `awmvs fuse` reads.
+//!
+//! Output layout (one folder `OUT`):
+//! `depth/%08d.pfm`, `confidence/%08d.pfm` (P at the mode), `cams/%08d_cam.txt` (the cameras
+//! of the depth maps, with the hypothesis range on the depth line), `images/%08d.png` (the
+//! reference images at the depth maps' resolution, for colours), `pair.txt` (the sources used),
+//! and colour-mapped previews `previews/depth_%08d.png`, `previews/confidence_%08d.png`.
+
+use crate::data::{Sample, collate};
+use crate::{AwmvsNet, NetError};
+use awmvs_core::colormap::{colorize_depth, colorize_unit};
+use awmvs_core::{Camera, DepthHypotheses, DepthMap, DepthRange, DepthSampling, Grid, RgbImage};
+use awmvs_io::{DepthLine, IoError, MvsCam, PairEntry, PairList, Scene};
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Options of `awmvs predict`. Defaults are the paper's test settings (§4.2: N = 512, 7 views,
+/// DTU at 800x600).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PredictConfig {
+    /// Views per sample, the reference included (sources are the best of pair.txt).
+    pub views: usize,
+    /// Depth hypotheses per reference view.
+    pub depth_num: usize,
+    /// Hypothesis spacing: `uniform` (DTU) or `inverse_depth` (large scenes).
+    pub depth_sampling: DepthSampling,
+    /// Images are shrunk (never enlarged) to fit within `max_width x max_height`, then
+    /// centre-cropped to multiples of 4 (the regulariser pools twice).
+    pub max_width: usize,
+    /// See `max_width`.
+    pub max_height: usize,
+    /// Planes assumed for a 2-value `DEPTH_MIN DEPTH_INTERVAL` cam line.
+    pub default_depth_num: usize,
+    /// Factor on the interval of 2-value cam lines (D²HC evaluates DTU with 0.4 of 2.5 mm at
+    /// N = 512, so that the range is 425–936 mm; 4-value lines carry their own maximum).
+    pub interval_scale: f64,
+}
+
+impl Default for PredictConfig {
+    fn default() -> Self {
+        Self {
+            views: 7,
+            depth_num: 512,
+            depth_sampling: DepthSampling::Uniform,
+            max_width: 800,
+            max_height: 600,
+            default_depth_num: awmvs_io::DEFAULT_DEPTH_NUM,
+            interval_scale: 1.0,
+        }
+    }
+}
+
+impl PredictConfig {
+    /// Rejects values no run can use.
+    pub fn validate(&self) -> Result<(), NetError> {
+        if self.views < 2 {
+            return Err(NetError::Config(format!(
+                "predict.views = {}: at least 2 (a reference and one source) are needed",
+                self.views
+            )));
+        }
+        if self.depth_num < 2 || self.default_depth_num < 2 {
+            return Err(NetError::Config(
+                "predict.depth_num and default_depth_num must be at least 2".into(),
+            ));
+        }
+        if self.max_width < 4 || self.max_height < 4 {
+            return Err(NetError::Config(format!(
+                "predict.max_width/max_height ({}x{}) must be at least 4x4",
+                self.max_width, self.max_height
+            )));
+        }
+        if !(self.interval_scale.is_finite() && self.interval_scale > 0.0) {
+            return Err(NetError::Config(format!(
+                "predict.interval_scale = {} must be positive",
+                self.interval_scale
+            )));
+        }
+        Ok(())
+    }
+
+    /// The depth range of a cam depth line under these options.
+    pub fn range(&self, line: &DepthLine) -> Result<DepthRange, awmvs_core::GeometryError> {
+        match *line {
+            DepthLine::MinInterval { min, interval } => DepthRange::from_min_interval(
+                min,
+                interval * self.interval_scale,
+                self.default_depth_num,
+            ),
+            other => other.range(self.default_depth_num),
+        }
+    }
+}
+
+/// How an image of `size` is mapped to the network's input: resized to `resized`, then the
+/// window at `crop_origin` of size `input` is kept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct InputGeometry {
+    pub resized: (usize, usize),
+    pub crop_origin: (usize, usize),
+    pub input: (usize, usize),
+}
+
+/// The largest shrink of `size` that fits `max`, then a centre crop to multiples of 4.
+pub fn fit_input(size: (usize, usize), max: (usize, usize)) -> Result<InputGeometry, NetError> {
+    let (w, h) = size;
+    if w < 4 || h < 4 {
+        return Err(NetError::Invalid(format!(
+            "a {w}x{h} image is too small: at least 4x4 pixels are needed"
+        )));
+    }
+    let s = (max.0 as f64 / w as f64)
+        .min(max.1 as f64 / h as f64)
+        .min(1.0);
+    let rw = ((w as f64 * s).round() as usize).max(4);
+    let rh = ((h as f64 * s).round() as usize).max(4);
+    let (iw, ih) = (rw - rw % 4, rh - rh % 4);
+    Ok(InputGeometry {
+        resized: (rw, rh),
+        crop_origin: ((rw - iw) / 2, (rh - ih) / 2),
+        input: (iw, ih),
+    })
+}
+
+/// An image and its camera mapped to `geometry` (resize, then crop; K follows).
+pub fn prepare_view(
+    image: &RgbImage,
+    camera: &Camera,
+    geometry: &InputGeometry,
+) -> Result<(RgbImage, Camera), NetError> {
+    let (rw, rh) = geometry.resized;
+    let resized = awmvs_io::resize_rgb8(image, rw, rh)
+        .ok_or_else(|| NetError::Invalid(format!("cannot resize an image to {rw}x{rh}")))?;
+    let cam = camera
+        .resized(image.dims(), geometry.resized)
+        .map_err(|e| NetError::Invalid(e.to_string()))?;
+    let (x0, y0) = geometry.crop_origin;
+    let (iw, ih) = geometry.input;
+    let cropped = Grid::from_fn(iw, ih, |c, r| *resized.at(x0 + c, y0 + r));
+    Ok((cropped, cam.cropped(x0 as f64, y0 as f64)))
+}
+
+/// The network's result for one reference view, at its input resolution.
+#[derive(Debug, Clone)]
+pub struct ViewPrediction {
+    /// View id (as in the scene's file names).
+    pub id: usize,
+    /// `d_mode + offset` per pixel.
+    pub depth: DepthMap,
+    /// P at the mode.
+    pub confidence: Grid<f32>,
+    /// Soft-argmin expectation (the L1 baseline's depth).
+    pub expectation: DepthMap,
+    /// The reference image at the depth map's resolution.
+    pub image: RgbImage,
+    /// The camera of the depth map.
+    pub camera: Camera,
+    /// The hypotheses swept.
+    pub hypotheses: DepthHypotheses,
+    /// Source view ids used, best first, with their pair scores.
+    pub sources: Vec<(usize, f64)>,
+}
+
+/// Why a view could not be predicted (a clear message for the degenerate cases).
+fn view_error(scene: &Scene, i: usize, message: String) -> NetError {
+    NetError::Invalid(format!(
+        "{} view {}: {message}",
+        scene.files.root.display(),
+        scene.files.views[i].id
+    ))
+}
+
+fn io_err(e: IoError) -> NetError {
+    NetError::Invalid(e.to_string())
+}
+
+/// Predicts the depth map of view index `i` of `scene` (sources from its pair entry).
+///
+/// Sources whose images differ in size from the reference are resized to the reference's
+/// input size with their own K adjusted, so scenes with mixed sizes work view by view.
+pub fn predict_view(
+    net: &AwmvsNet,
+    scene: &Scene,
+    i: usize,
+    cfg: &PredictConfig,
+    device: &Device,
+) -> Result<ViewPrediction, NetError> {
+    let view = &scene.files.views[i];
+    let entry = scene
+        .pairs
+        .get(view.id)
+        .ok_or_else(|| view_error(scene, i, "has no entry in pair.txt".into()))?;
+    let mut sources: Vec<(usize, f64)> = Vec::new();
+    for &(id, score) in &entry.sources {
+        if sources.len() + 1 >= cfg.views {
+            break;
+        }
+        if scene.view_index(id).is_some() {
+            sources.push((id, score));
+        }
+    }
+    if sources.is_empty() {
+        return Err(view_error(
+            scene,
+            i,
+            "has no source views in pair.txt: depth cannot be estimated from one view".into(),
+        ));
+    }
+    let ref_image = awmvs_io::read_rgb8(&view.image).map_err(io_err)?;
+    let geometry = fit_input(ref_image.dims(), (cfg.max_width, cfg.max_height))?;
+    let cam = &scene.cams[i];
+    let range = cfg
+        .range(&cam.depth)
+        .map_err(|e| view_error(scene, i, format!("{e} (from {})", view.cam.display())))?;
+    let hypotheses = DepthHypotheses::new(range, cfg.depth_num, cfg.depth_sampling, false)
+        .map_err(|e| view_error(scene, i, e.to_string()))?;
+
+    let (image, camera) = prepare_view(&ref_image, &cam.camera, &geometry)?;
+    let mut images = vec![image.clone()];
+    let mut cameras = vec![camera];
+    for &(id, _) in &sources {
+        let j = scene
+            .view_index(id)
+            .ok_or_else(|| view_error(scene, i, format!("source view {id} has no files")))?;
+        let src = awmvs_io::read_rgb8(&scene.files.views[j].image).map_err(io_err)?;
+        // Same input size as the reference, whatever the source's own size.
+        let (iw, ih) = geometry.input;
+        let g = InputGeometry {
+            resized: (iw, ih),
+            crop_origin: (0, 0),
+            input: (iw, ih),
+        };
+        let (img, cam) = prepare_view(&src, &scene.cams[j].camera, &g)?;
+        images.push(img);
+        cameras.push(cam);
+    }
+    let (w, h) = geometry.input;
+    let sample = Sample {
+        images,
+        cameras,
+        hypotheses: hypotheses.clone(),
+        gt: DepthMap::filled(w, h, 0.0),
+    };
+    let (batch, _) = collate(&[sample], device).map_err(|e| NetError::Invalid(e.to_string()))?;
+    let out = net.infer_streaming(&batch)?;
+    let to_grid = |t: burn::tensor::Tensor<3>| -> Result<Grid<f32>, NetError> {
+        let v = t
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| NetError::Readback(format!("{e:?}")))?;
+        Grid::from_vec(w, h, v).ok_or_else(|| NetError::Invalid("output size mismatch".into()))
+    };
+    Ok(ViewPrediction {
+        id: view.id,
+        depth: to_grid(out.depth)?,
+        confidence: to_grid(out.confidence)?,
+        expectation: to_grid(out.expectation)?,
+        image,
+        camera: batch.cameras[0][0],
+        hypotheses,
+        sources,
+    })
+}
+
+/// Paths of the files of view `id` under `out`.
+pub fn prediction_paths(out: &Path, id: usize) -> [PathBuf; 6] {
+    [
+        out.join(format!("depth/{id:08}.pfm")),
+        out.join(format!("confidence/{id:08}.pfm")),
+        out.join(format!("cams/{id:08}_cam.txt")),
+        out.join(format!("images/{id:08}.png")),
+        out.join(format!("previews/depth_{id:08}.png")),
+        out.join(format!("previews/confidence_{id:08}.png")),
+    ]
+}
+
+/// Writes one view's files (see the module doc); every file is written atomically.
+pub fn write_prediction(out: &Path, p: &ViewPrediction) -> Result<(), IoError> {
+    let [depth, conf, cam, image, depth_png, conf_png] = prediction_paths(out, p.id);
+    awmvs_io::write_pfm(&depth, &p.depth)?;
+    awmvs_io::write_pfm(&conf, &p.confidence)?;
+    let d = p.hypotheses.depths();
+    let (lo, hi) = (d[0].min(d[d.len() - 1]), d[0].max(d[d.len() - 1]));
+    let line = DepthLine::Full {
+        min: lo,
+        interval: (hi - lo) / (d.len() - 1) as f64,
+        num: d.len(),
+        max: hi,
+    };
+    awmvs_io::write_cam(
+        &cam,
+        &MvsCam {
+            camera: p.camera,
+            depth: line,
+        },
+    )?;
+    awmvs_io::write_png_rgb8(&image, &p.image)?;
+    awmvs_io::write_png_rgb8(
+        &depth_png,
+        &colorize_depth(&p.depth, Some((lo as f32, hi as f32))),
+    )?;
+    awmvs_io::write_png_rgb8(&conf_png, &colorize_unit(&p.confidence))?;
+    Ok(())
+}
+
+/// Writes `out/pair.txt` listing, for every predicted view, the sources it used.
+pub fn write_pairs(out: &Path, predictions: &[(usize, Vec<(usize, f64)>)]) -> Result<(), IoError> {
+    let list = PairList {
+        entries: predictions
+            .iter()
+            .map(|(id, sources)| PairEntry {
+                ref_id: *id,
+                sources: sources.clone(),
+            })
+            .collect(),
+    };
+    awmvs_io::write_pair(&out.join("pair.txt"), &list)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use awmvs_core::{DVec2, DVec3, camera::mat3_from_rows};
+
+    #[test]
+    fn fit_input_shrinks_and_crops_to_multiples_of_4() {
+        // DTU test images at the paper's 800x600 limit: exactly half, already multiples of 4.
+        let g = fit_input((1600, 1200), (800, 600)).unwrap();
+        assert_eq!(g.resized, (800, 600));
+        assert_eq!(g.input, (800, 600));
+        // Never enlarged; odd sizes are centre-cropped.
+        let g = fit_input((163, 130), (800, 600)).unwrap();
+        assert_eq!(g.resized, (163, 130));
+        assert_eq!(g.input, (160, 128));
+        assert_eq!(g.crop_origin, (1, 1));
+        // The tighter of the two limits wins: 1920x1080 into 960x512 scales by 0.474.
+        let g = fit_input((1920, 1080), (960, 512)).unwrap();
+        assert_eq!(g.resized, (910, 512));
+        assert_eq!(g.input, (908, 512));
+        assert!(fit_input((3, 100), (800, 600)).is_err());
+    }
+
+    #[test]
+    fn prepared_camera_sees_world_points_where_the_prepared_image_does() {
+        let k = mat3_from_rows([[500.0, 0.0, 81.0], [0.0, 500.0, 65.0], [0.0, 0.0, 1.0]]);
+        let cam = Camera::look_at(k, DVec3::new(0.0, 0.0, -4.0), DVec3::ZERO, DVec3::Y).unwrap();
+        // A ramp image: red = column, green = row (in 163x130 pixels).
+        let img = RgbImage::from_fn(163, 130, |c, r| [c as u8, r as u8, 0]);
+        let g = fit_input((163, 130), (100, 100)).unwrap();
+        let (small, small_cam) = prepare_view(&img, &cam, &g).unwrap();
+        assert_eq!(small.dims(), g.input);
+        // The world point seen at prepared pixel (20, 30) projects in the original camera to
+        // the pixel whose colour the prepared image shows there (within the filter's blur).
+        let x = small_cam.back_project(DVec2::new(20.0, 30.0), 4.0);
+        let (p, _) = cam.project(x).unwrap();
+        let px = small.at(20, 30);
+        assert!((f64::from(px[0]) - p.x).abs() < 1.0, "{px:?} vs {p}");
+        assert!((f64::from(px[1]) - p.y).abs() < 1.0, "{px:?} vs {p}");
+    }
+}
