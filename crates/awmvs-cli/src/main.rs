@@ -33,6 +33,8 @@ enum Command {
     Demo(commands::demo::Args),
     /// Benchmarks: `bench net` times the network (training and streaming inference, peak RSS).
     Bench(commands::bench::Args),
+    /// Train the network from a TOML config (checkpoints, exact --resume, metrics, curves).
+    Train(commands::train::Args),
 }
 
 fn init_logging(verbose: u8, quiet: bool) {
@@ -59,6 +61,7 @@ fn main() -> std::process::ExitCode {
         Command::Info(args) => commands::info::run(args),
         Command::Demo(args) => commands::demo::run(args),
         Command::Bench(args) => commands::bench::run(args),
+        Command::Train(args) => commands::train::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

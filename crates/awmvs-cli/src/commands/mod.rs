@@ -4,3 +4,4 @@ pub mod bench;
 pub mod demo;
 pub mod info;
 pub mod synth;
+pub mod train;

@@ -592,6 +592,15 @@ impl Trainer {
                 self.checkpoint_and_report(observer)?;
             }
         }
+        // The final weights always get a validation point (the curves and the summary end there).
+        let step = self.state.step;
+        if !self
+            .history
+            .iter()
+            .any(|r| r.split == Split::Val && r.step == step)
+        {
+            self.run_validation(observer)?;
+        }
         let current = checkpoint::checkpoint_name(self.state.step);
         let checkpoint = match &self.last_checkpoint {
             Some(p) if p.file_name().and_then(|n| n.to_str()) == Some(current.as_str()) => {
