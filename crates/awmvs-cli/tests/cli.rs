@@ -155,3 +155,59 @@ fn demo_writes_a_scene_and_pictures() {
     }
     assert!(tmp.path().join("d/scene/gt_points.ply").exists());
 }
+
+#[test]
+fn predict_writes_depth_confidence_cams_and_previews() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = awmvs(
+        &[
+            "synth", "--out", "s", "--views", "3", "--width", "42", "--height", "34",
+        ],
+        tmp.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    // Without weights: one clear error, nothing half-written.
+    let o = awmvs(&["predict", "s", "--out", "p"], tmp.path());
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--weights"));
+    let o = awmvs(
+        &[
+            "predict",
+            "s",
+            "--out",
+            "p",
+            "--random-init",
+            "--views",
+            "3",
+            "--depth-num",
+            "6",
+        ],
+        tmp.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let p = tmp.path().join("p");
+    for v in 0..3 {
+        let d = awmvs_io::read_depth_pfm(&p.join(format!("depth/{v:08}.pfm"))).unwrap();
+        assert_eq!(d.dims(), (40, 32));
+        let c = awmvs_io::read_depth_pfm(&p.join(format!("confidence/{v:08}.pfm"))).unwrap();
+        assert!(c.data().iter().all(|&x| x > 0.0 && x <= 1.0 + 1e-6));
+        let cam = awmvs_io::read_cam(
+            &p.join(format!("cams/{v:08}_cam.txt")),
+            awmvs_io::CamFormat::Mvsnet,
+        )
+        .unwrap();
+        // The principal point moved with the 1-pixel centre crop of 42x34 → 40x32.
+        let src = awmvs_io::read_cam(
+            &awmvs_io::mvsnet_cam_path(&tmp.path().join("s"), v),
+            awmvs_io::CamFormat::Mvsnet,
+        )
+        .unwrap();
+        assert!((cam.camera.k_rows()[0][2] - (src.camera.k_rows()[0][2] - 1.0)).abs() < 1e-9);
+        assert!(p.join(format!("previews/depth_{v:08}.png")).exists());
+    }
+    let pairs = awmvs_io::read_pair(&p.join("pair.txt")).unwrap();
+    assert_eq!(pairs.entries.len(), 3);
+    let saved: toml::Value =
+        toml::from_str(&std::fs::read_to_string(p.join("predict.toml")).unwrap()).unwrap();
+    assert_eq!(saved["predict"]["depth_num"].as_integer(), Some(6));
+}

@@ -108,11 +108,16 @@ pub struct Args {
     pub json: Option<PathBuf>,
 }
 
-/// Locates, loads and validates a scene; one error listing every problem.
-pub fn inspect(dir: &Path, layout: &LayoutArgs) -> Result<SceneSummary> {
+/// Locates a scene and reads its cameras and pair list (no validation beyond parsing).
+pub fn load(dir: &Path, layout: &LayoutArgs) -> Result<awmvs_io::Scene> {
     let kind = layout.kind(dir)?;
     let files = awmvs_io::locate(dir, kind)?;
-    let scene = awmvs_io::load_scene(&files, layout.cam_format())?;
+    Ok(awmvs_io::load_scene(&files, layout.cam_format())?)
+}
+
+/// Locates, loads and validates a scene; one error listing every problem.
+pub fn inspect(dir: &Path, layout: &LayoutArgs) -> Result<SceneSummary> {
+    let scene = load(dir, layout)?;
     match awmvs_io::validate(&scene) {
         Ok(summary) => Ok(summary),
         Err(problems) => {

@@ -1,0 +1,207 @@
+//! `awmvs predict`: a depth and confidence map for every view of a scene.
+
+use crate::commands::info::LayoutArgs;
+use crate::progress;
+use anyhow::{Context, Result, bail};
+use awmvs_core::DepthSampling;
+use awmvs_net::predict::{PredictConfig, predict_view, write_pairs, write_prediction};
+use awmvs_net::{AwmvsNet, DeviceKind, LoadOptions, NetConfig};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Predict a depth map per view: sources from pair.txt, images shrunk to fit --max-width x
+/// --max-height and centre-cropped to multiples of 4 (K adjusted), one streaming pass over the
+/// hypotheses (memory independent of --depth-num). Writes OUT/depth/%08d.pfm,
+/// OUT/confidence/%08d.pfm, OUT/cams/ (the cameras actually used), OUT/images/, OUT/pair.txt,
+/// PNG previews in OUT/previews/ and OUT/predict.toml; `awmvs fuse OUT` turns them into a cloud.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The scene folder (MVSNet, DTU training or BlendedMVS layout).
+    pub scene: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub layout: LayoutArgs,
+    /// Network weights: a safetensors file written by `awmvs train`, or a D²HC-RMVSNet `.pth`
+    /// state dict (without an offset head, the depth is the mode plane).
+    #[arg(long, conflicts_with = "random_init")]
+    pub weights: Option<PathBuf>,
+    /// Run an untrained network (seeded random weights): for testing the pipeline only.
+    #[arg(long)]
+    pub random_init: bool,
+    /// TOML with `[predict]` and `[net]` tables (unknown fields are an error); flags override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Views per sample, the reference included.
+    #[arg(long)]
+    pub views: Option<usize>,
+    /// Depth hypotheses per view.
+    #[arg(long)]
+    pub depth_num: Option<usize>,
+    /// Hypothesis spacing.
+    #[arg(long, value_enum)]
+    pub depth_sampling: Option<SamplingName>,
+    /// Largest input width after shrinking.
+    #[arg(long)]
+    pub max_width: Option<usize>,
+    /// Largest input height after shrinking.
+    #[arg(long)]
+    pub max_height: Option<usize>,
+    /// Compute device: cpu (burn flex), wgpu or cuda (cargo features of the same names).
+    #[arg(long, default_value = "cpu")]
+    pub device: DeviceKind,
+    /// Only these view ids (comma-separated); default all.
+    #[arg(long, value_delimiter = ',')]
+    pub only: Option<Vec<usize>>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SamplingName {
+    Uniform,
+    InverseDepth,
+}
+
+/// What `predict.toml` holds: everything needed to reproduce the run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PredictFile {
+    pub predict: PredictConfig,
+    pub net: NetConfig,
+    /// The weights used (`random` for --random-init).
+    pub weights: String,
+}
+
+impl Args {
+    fn effective(&self) -> Result<PredictFile> {
+        let mut file = match &self.config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                toml::from_str::<PredictFile>(&text)
+                    .with_context(|| format!("in {}", path.display()))?
+            }
+            None => PredictFile::default(),
+        };
+        let p = &mut file.predict;
+        if let Some(v) = self.views {
+            p.views = v;
+        }
+        if let Some(v) = self.depth_num {
+            p.depth_num = v;
+        }
+        if let Some(v) = self.depth_sampling {
+            p.depth_sampling = match v {
+                SamplingName::Uniform => DepthSampling::Uniform,
+                SamplingName::InverseDepth => DepthSampling::InverseDepth,
+            };
+        }
+        if let Some(v) = self.max_width {
+            p.max_width = v;
+        }
+        if let Some(v) = self.max_height {
+            p.max_height = v;
+        }
+        p.validate()?;
+        file.net.validate()?;
+        file.weights = match (&self.weights, self.random_init) {
+            (Some(w), _) => w.display().to_string(),
+            (None, true) => "random".into(),
+            (None, false) => bail!(
+                "no weights: pass --weights FILE (from `awmvs train`, or a D²HC-RMVSNet .pth); \
+                 --random-init runs an untrained network for testing the pipeline"
+            ),
+        };
+        Ok(file)
+    }
+}
+
+/// Builds the network and loads `weights` ("random" keeps the seeded initialisation).
+pub fn load_net(
+    net_cfg: &NetConfig,
+    weights: &str,
+    device: &awmvs_net::burn::tensor::Device,
+) -> Result<AwmvsNet> {
+    let mut net = AwmvsNet::new(net_cfg.clone(), device)?;
+    if weights != "random" {
+        let path = Path::new(weights);
+        let opts = LoadOptions {
+            allow_missing_offset_head: !net_cfg.use_offset,
+            ..LoadOptions::default()
+        };
+        let report = net
+            .load_checkpoint(path, &opts)
+            .with_context(|| format!("loading weights {}", path.display()))?;
+        tracing::info!(
+            "loaded {} tensors from {}",
+            report.applied.len(),
+            path.display()
+        );
+    } else {
+        tracing::warn!("untrained network (--random-init): depth maps are not meaningful");
+    }
+    Ok(net)
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let file = args.effective()?;
+    let scene = super::info::load(&args.scene, &args.layout)?;
+    predict_scene(&scene, &file, &args.out, args.device, args.only.as_deref())?;
+    Ok(())
+}
+
+/// Runs the network over the views of `scene` and writes everything under `out`.
+/// Views that cannot be predicted (no sources, bad range) are skipped with a warning; it is an
+/// error only when none could be.
+pub fn predict_scene(
+    scene: &awmvs_io::Scene,
+    file: &PredictFile,
+    out: &Path,
+    device_kind: DeviceKind,
+    only: Option<&[usize]>,
+) -> Result<usize> {
+    let device = awmvs_net::device(device_kind)?;
+    let net = load_net(&file.net, &file.weights, &device)?;
+    let chosen: Vec<usize> = (0..scene.files.views.len())
+        .filter(|&i| only.is_none_or(|ids| ids.contains(&scene.files.views[i].id)))
+        .collect();
+    if chosen.is_empty() {
+        bail!("no views selected in {}", scene.files.root.display());
+    }
+    let pb = progress::bar(chosen.len() as u64, "predict");
+    let mut done = Vec::new();
+    let mut skipped = Vec::new();
+    for &i in &chosen {
+        let id = scene.files.views[i].id;
+        pb.set_message(format!("view {id}"));
+        match predict_view(&net, scene, i, &file.predict, &device) {
+            Ok(p) => {
+                write_prediction(out, &p)?;
+                done.push((id, p.sources.clone()));
+            }
+            Err(e) => {
+                pb.suspend(|| tracing::warn!("skipping: {e}"));
+                skipped.push(id);
+            }
+        }
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    if done.is_empty() {
+        bail!(
+            "no view of {} could be predicted ({} skipped; see the warnings above)",
+            scene.files.root.display(),
+            skipped.len()
+        );
+    }
+    write_pairs(out, &done)?;
+    let text = toml::to_string_pretty(file)?;
+    awmvs_io::write_atomic(&out.join("predict.toml"), |w| w.write_all(text.as_bytes()))?;
+    tracing::info!(
+        "predicted {} views ({} skipped) into {}",
+        done.len(),
+        skipped.len(),
+        out.display()
+    );
+    Ok(done.len())
+}
