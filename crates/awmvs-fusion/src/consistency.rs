@@ -293,7 +293,7 @@ pub fn check_consistency(
     cfg.validate()?;
     if sources.len() > MAX_SOURCES_LIMIT {
         return Err(FusionError::TooManySources {
-            id: 0,
+            id: None,
             count: sources.len(),
             max: MAX_SOURCES_LIMIT,
         });

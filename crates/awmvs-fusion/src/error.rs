@@ -39,12 +39,16 @@ pub enum FusionError {
     },
     /// No reference view has a usable source view, so no pixel can be checked.
     #[error(
-        "no view has a source view with a depth map (needs at least {needed} per reference view): check pair.txt and that the source views' depth maps exist"
+        "no view has enough source views with depth maps (a pixel needs at least {needed} agreeing sources; max_sources = {max_sources}): check pair.txt and that the source views' depth maps exist"
     )]
-    NoSources { needed: usize },
+    NoSources { needed: usize, max_sources: usize },
     /// Too many source views for one reference view (counts are 8-bit).
-    #[error("view {id} has {count} source views; at most {max} are supported (lower max_sources)")]
-    TooManySources { id: usize, count: usize, max: usize },
+    #[error("{} has {count} source views; at most {max} are supported (lower max_sources)", id.map(|i| format!("view {i}")).unwrap_or_else(|| "the reference view".into()))]
+    TooManySources {
+        id: Option<usize>,
+        count: usize,
+        max: usize,
+    },
     /// Every pixel was filtered out.
     #[error("nothing left after filtering: {0}")]
     NothingLeft(String),

@@ -342,7 +342,7 @@ pub fn fuse_view(
     check_view(view)?;
     if sources.len() > MAX_SOURCES_LIMIT {
         return Err(FusionError::TooManySources {
-            id: view.id,
+            id: Some(view.id),
             count: sources.len(),
             max: MAX_SOURCES_LIMIT,
         });
@@ -439,7 +439,10 @@ fn resolve_sources<'a>(
         notes.push(n);
     }
     if all.iter().all(|s| s.len() < needed) {
-        return Err(FusionError::NoSources { needed });
+        return Err(FusionError::NoSources {
+            needed,
+            max_sources: cfg.max_sources,
+        });
     }
     Ok((all, notes))
 }

@@ -181,6 +181,19 @@ pub fn load_views(out: &Path) -> Result<LoadedViews, FusionError> {
             pair_path(out).display()
         ));
     }
+    let unpredicted = pairs
+        .entries
+        .iter()
+        .filter(|e| ids.binary_search(&e.ref_id).is_err())
+        .count();
+    if unpredicted > 0 {
+        notes.push(format!(
+            "{unpredicted} of the {} views in pair.txt have no depth map in {}: only the {} that do are fused",
+            pairs.entries.len(),
+            out.join("depth").display(),
+            ids.len()
+        ));
+    }
     if views.iter().all(|v| v.confidence.is_none()) {
         notes.push(format!(
             "no confidence maps in {}: the photometric filter is skipped",

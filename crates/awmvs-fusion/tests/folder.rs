@@ -100,6 +100,28 @@ fn without_confidence_and_images_the_filter_is_skipped_and_points_have_no_colour
 }
 
 #[test]
+fn a_partial_prediction_fuses_the_views_it_has_and_says_so() {
+    let s = scene(7, 5, 96, 80);
+    let views = gt_views(&s);
+    let dir = tempfile::tempdir().unwrap();
+    write_folder(dir.path(), &views, true, false);
+    std::fs::remove_file(depth_path(dir.path(), 4)).unwrap();
+    let loaded = load_views(dir.path()).unwrap();
+    assert_eq!(loaded.views.len(), 4);
+    let notes = loaded.notes.join("\n");
+    assert!(
+        notes.contains("1 of the 5 views in pair.txt have no depth map"),
+        "{notes}"
+    );
+    let r = fuse_scene(&loaded.views, &FusionConfig::default(), &|_| {}).unwrap();
+    assert!(
+        r.summary().contains("source view(s) 4 have no depth map"),
+        "{}",
+        r.summary()
+    );
+}
+
+#[test]
 fn one_view_scene_is_an_error() {
     let s = scene(7, 2, 64, 48);
     let views = gt_views(&s);
@@ -165,7 +187,7 @@ fn views_without_sources_are_noted_and_all_without_sources_is_an_error() {
         v.sources.clear();
     }
     let e = err_text(fuse_scene(&views, &FusionConfig::default(), &|_| {}).unwrap_err());
-    assert!(e.contains("no view has a source view"), "{e}");
+    assert!(e.contains("no view has enough source views"), "{e}");
 }
 
 #[test]
