@@ -31,6 +31,8 @@ enum Command {
     Info(commands::info::Args),
     /// Synthesize a scene and run everything awmvs can do on it; writes under one folder.
     Demo(commands::demo::Args),
+    /// Metrics: `eval depth` (depth maps vs GT) and `eval points` (DTU accuracy/completeness, F-score).
+    Eval(commands::eval::Args),
     /// Predict a depth and confidence map per view with the network (streaming over depth).
     Predict(commands::predict::Args),
     /// Benchmarks: `bench net` times the network (training and streaming inference, peak RSS).
@@ -62,6 +64,7 @@ fn main() -> std::process::ExitCode {
         Command::Synth(args) => commands::synth::run(args),
         Command::Info(args) => commands::info::run(args),
         Command::Demo(args) => commands::demo::run(args),
+        Command::Eval(args) => commands::eval::run(args),
         Command::Predict(args) => commands::predict::run(args),
         Command::Bench(args) => commands::bench::run(args),
         Command::Train(args) => commands::train::run(args),

@@ -451,7 +451,10 @@ pub fn parse_mat(bytes: &[u8]) -> Result<Vec<MatVar>, String> {
         }
     }
     // Fewer than 8 bytes left: zero padding is fine, anything else is a cut-off tag.
-    if bytes.get(r.pos..).is_some_and(|rest| rest.iter().any(|&b| b != 0)) {
+    if bytes
+        .get(r.pos..)
+        .is_some_and(|rest| rest.iter().any(|&b| b != 0))
+    {
         return Err(format!(
             "truncated: {} stray bytes at offset {} where a data element was expected",
             bytes.len() - r.pos,

@@ -18,8 +18,9 @@
 //!
 //! Nearest neighbours come from a kiddo k-d tree in f64 (the PLY coordinates are f32, so f64
 //! distances are exact to rounding and agree with scipy's cKDTree), queried in parallel with
-//! rayon; every sum runs sequentially in input order, so results are bit-identical across
-//! thread counts.
+//! rayon in Morton order, and bounded at `max(max_dist, τ)` (no metric looks farther; see
+//! [`nearest_distances`]); every sum runs sequentially in input order, so results are
+//! bit-identical across thread counts.
 
 use crate::histogram::Histogram;
 use crate::mask::{ObsMask, above_plane};
@@ -32,6 +33,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
+use std::num::NonZeroUsize;
 
 /// Precision, recall and F-score at one threshold.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -171,7 +173,8 @@ pub struct PointEvaluation {
     /// Indices into the prediction slice of the points kept by thinning, ascending (lets a
     /// caller write the thinned cloud with its colours, or rerun the metrics elsewhere).
     pub downsampled: Vec<usize>,
-    /// Accuracy distances, one per scored prediction point (`data_in_obs` order).
+    /// Accuracy distances, one per scored prediction point (`data_in_obs` order); infinite
+    /// at or beyond the search radius `max(max_dist, τ)`.
     pub pred_to_gt: Vec<f64>,
     /// Completeness distances, one per scored GT point.
     pub gt_to_pred: Vec<f64>,
@@ -213,10 +216,12 @@ type CellMap = HashMap<(i64, i64, i64), u32, BuildHasherDefault<CellHasher>>;
 /// plus greedy pass, and of MATLAB's `reducePts_haa`: kept points are more than `spacing`
 /// apart, and every dropped point has a kept point within `spacing`.
 ///
-/// Kept points sit in a hash grid of cell `spacing` (a neighbour within `spacing` is in one of
-/// the 27 surrounding cells), as per-cell linked lists. Returns the kept indices, ascending.
-/// `spacing ≤ 0` (or non-finite) keeps everything. The pass is sequential: its result depends
-/// on the visiting order by definition.
+/// Kept points sit in a hash grid of cell `2·spacing`, as per-cell linked lists: a neighbour
+/// within `spacing` lies, per axis, in the point's cell or the one on the side of the cell
+/// half the point is in, so 8 cells are searched instead of the 27 of a `spacing` grid (hash
+/// lookups dominate the cost). Returns the kept indices, ascending. `spacing ≤ 0` (or
+/// non-finite) keeps everything. The pass is sequential: its result depends on the visiting
+/// order by definition.
 pub fn downsample(points: &[[f64; 3]], spacing: f64, seed: u64) -> Vec<usize> {
     if !(spacing.is_finite() && spacing > 0.0) || points.len() < 2 {
         return (0..points.len()).collect();
@@ -224,13 +229,7 @@ pub fn downsample(points: &[[f64; 3]], spacing: f64, seed: u64) -> Vec<usize> {
     let mut order: Vec<usize> = (0..points.len()).collect();
     order.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
     let s2 = spacing * spacing;
-    let cell = |p: &[f64; 3]| {
-        (
-            (p[0] / spacing).floor() as i64,
-            (p[1] / spacing).floor() as i64,
-            (p[2] / spacing).floor() as i64,
-        )
-    };
+    let cell = 2.0 * spacing;
     let mut heads = CellMap::default();
     // Linked lists over kept points: `next[k]` is the next kept point (index into `kept`) in
     // the same cell, u32::MAX at the end.
@@ -238,28 +237,37 @@ pub fn downsample(points: &[[f64; 3]], spacing: f64, seed: u64) -> Vec<usize> {
     let mut kept: Vec<usize> = Vec::new();
     'points: for &i in &order {
         let p = &points[i];
-        let (cx, cy, cz) = cell(p);
-        for dz in -1..=1 {
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    let Some(&head) = heads.get(&(cx + dx, cy + dy, cz + dz)) else {
-                        continue;
-                    };
-                    let mut k = head;
-                    while k != u32::MAX {
-                        let q = &points[kept[k as usize]];
-                        let d2 =
-                            (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
-                        if d2 <= s2 {
-                            continue 'points;
-                        }
-                        k = next[k as usize];
-                    }
+        let mut base = [0i64; 3];
+        let mut side = [0i64; 3];
+        for a in 0..3 {
+            let g = p[a] / cell;
+            let f = g.floor();
+            base[a] = f as i64;
+            side[a] = if g - f < 0.5 { -1 } else { 1 };
+        }
+        for n in 0..8 {
+            let key = (
+                base[0] + if n & 1 != 0 { side[0] } else { 0 },
+                base[1] + if n & 2 != 0 { side[1] } else { 0 },
+                base[2] + if n & 4 != 0 { side[2] } else { 0 },
+            );
+            let Some(&head) = heads.get(&key) else {
+                continue;
+            };
+            let mut k = head;
+            while k != u32::MAX {
+                let q = &points[kept[k as usize]];
+                let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+                if d2 <= s2 {
+                    continue 'points;
                 }
+                k = next[k as usize];
             }
         }
         let k = kept.len() as u32;
-        let prev = heads.insert((cx, cy, cz), k).unwrap_or(u32::MAX);
+        let prev = heads
+            .insert((base[0], base[1], base[2]), k)
+            .unwrap_or(u32::MAX);
         next.push(prev);
         kept.push(i);
     }
@@ -267,31 +275,102 @@ pub fn downsample(points: &[[f64; 3]], spacing: f64, seed: u64) -> Vec<usize> {
     kept
 }
 
-/// Distance from each query to its nearest tree point, in query order; all infinite when the
-/// tree is empty (nothing to be near).
+/// Spreads the low 21 bits of `v` to every third bit (for a 63-bit Morton key).
+fn spread_bits(v: u64) -> u64 {
+    let mut x = v & 0x1f_ffff;
+    x = (x | (x << 32)) & 0x001f_0000_0000_ffff;
+    x = (x | (x << 16)) & 0x001f_0000_ff00_00ff;
+    x = (x | (x << 8)) & 0x100f_00f0_0f00_f00f;
+    x = (x | (x << 4)) & 0x10c3_0c30_c30c_30c3;
+    x = (x | (x << 2)) & 0x1249_2492_4924_9249;
+    x
+}
+
+/// Query indices in Morton (Z-curve) order: consecutive queries then walk the same tree
+/// branches, which made queries 2–4x faster than input order in our measurements (a fused
+/// cloud or a shuffled one is in no useful order).
+fn morton_order(points: &[[f64; 3]]) -> Vec<u32> {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in points {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f64::max);
+    let scale = if extent > 0.0 {
+        ((1u64 << 21) - 1) as f64 / extent
+    } else {
+        0.0
+    };
+    let mut keyed: Vec<(u64, u32)> = points
+        .par_iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let q = |a: usize| spread_bits(((p[a] - lo[a]) * scale) as u64);
+            (q(0) | (q(1) << 1) | (q(2) << 2), i as u32)
+        })
+        .collect();
+    // Keys are unique with the index: the order is deterministic.
+    keyed.par_sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
+}
+
+/// Distance from each query to its nearest tree point, in query order, searched only up to
+/// `radius` (scene units): farther queries get `f64::INFINITY`. Every metric here only uses
+/// distances below `max(max_dist, τ)`, and an unbounded k-d tree search is slow for queries
+/// far from the tree (a GT region the prediction misses): 3–6x slower overall in our
+/// measurements on a partial reconstruction. `radius = ∞` searches without bound. All
+/// infinite when the tree is empty (nothing to be near).
 pub fn nearest_distances(
     tree_points: &[[f64; 3]],
     queries: &[[f64; 3]],
+    radius: f64,
 ) -> Result<Vec<f64>, EvalError> {
-    if tree_points.is_empty() {
+    if tree_points.is_empty() || queries.is_empty() {
         return Ok(vec![f64::INFINITY; queries.len()]);
+    }
+    if u32::try_from(queries.len()).is_err() {
+        return Err(EvalError::KdTree {
+            points: queries.len(),
+            message: "more than 2^32 query points".into(),
+        });
     }
     let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice_parallel(tree_points)
         .map_err(|e| EvalError::KdTree {
             points: tree_points.len(),
             message: e.to_string(),
         })?;
-    Ok(queries
+    let order = morton_order(queries);
+    let one = NonZeroUsize::MIN;
+    let r2 = radius * radius;
+    let sorted: Vec<f64> = order
         .par_iter()
         .with_min_len(4096)
-        .map(|q| {
-            tree.query(q)
-                .nearest_one::<SquaredEuclidean<f64>>()
-                .execute()
-                .distance
-                .sqrt()
+        .map(|&i| {
+            let q = &queries[i as usize];
+            if radius.is_finite() {
+                tree.query(q)
+                    .nearest_n::<SquaredEuclidean<f64>>(one)
+                    .within(r2)
+                    .execute()
+                    .first()
+                    .map_or(f64::INFINITY, |r| r.distance.sqrt())
+            } else {
+                tree.query(q)
+                    .nearest_one::<SquaredEuclidean<f64>>()
+                    .execute()
+                    .distance
+                    .sqrt()
+            }
         })
-        .collect())
+        .collect();
+    let mut out = vec![f64::INFINITY; queries.len()];
+    for (&i, d) in order.iter().zip(sorted) {
+        out[i as usize] = d;
+    }
+    Ok(out)
 }
 
 /// Mean and median of the values below `max`; `None` when there are none. Sequential sum in
@@ -377,9 +456,10 @@ pub fn eval_points(
         None => gt_f.clone(),
     };
     // Sizes of the two halves differ a lot (the GT tree is built once over all GT points).
+    let radius = cfg.tau.iter().copied().fold(cfg.max_dist, f64::max);
     let (d2s, s2d) = rayon::join(
-        || nearest_distances(&gt_f, &data_in_obs),
-        || nearest_distances(&data_in, &gt_above),
+        || nearest_distances(&gt_f, &data_in_obs, radius),
+        || nearest_distances(&data_in, &gt_above, radius),
     );
     let (d2s, s2d) = (d2s?, s2d?);
     let (accuracy, accuracy_median, acc_n) = mean_median_below(&d2s, cfg.max_dist);
@@ -465,9 +545,42 @@ mod tests {
     #[test]
     fn nearest_on_empty_tree_is_infinite() {
         assert_eq!(
-            nearest_distances(&[], &[[0.0; 3]]).unwrap(),
+            nearest_distances(&[], &[[0.0; 3]], f64::INFINITY).unwrap(),
             vec![f64::INFINITY]
         );
+    }
+
+    #[test]
+    fn bounded_search_agrees_with_brute_force() {
+        let tree: Vec<[f64; 3]> = (0..500)
+            .map(|i| {
+                let t = i as f64 * 0.37;
+                [t.sin() * 10.0, t.cos() * 7.0, (t * 0.3).sin() * 3.0]
+            })
+            .collect();
+        let queries: Vec<[f64; 3]> = (0..300)
+            .map(|i| {
+                let t = i as f64 * 0.71;
+                [t.cos() * 14.0, t.sin() * 9.0, (t * 0.2).cos() * 6.0]
+            })
+            .collect();
+        let unbounded = nearest_distances(&tree, &queries, f64::INFINITY).unwrap();
+        let bounded = nearest_distances(&tree, &queries, 2.0).unwrap();
+        for (i, q) in queries.iter().enumerate() {
+            let brute = tree
+                .iter()
+                .map(|p| {
+                    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+                })
+                .fold(f64::INFINITY, f64::min);
+            assert!((unbounded[i] - brute).abs() < 1e-12);
+            if brute < 2.0 {
+                assert!((bounded[i] - brute).abs() < 1e-12);
+            } else {
+                assert!(bounded[i] >= 2.0);
+            }
+        }
+        assert!(bounded.iter().any(|d| d.is_infinite()));
     }
 
     #[test]

@@ -5,14 +5,15 @@ use awmvs_eval::{MatData, ObsMask, read_mat, read_plane};
 use std::path::PathBuf;
 
 fn data(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/eval").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/data/eval")
+        .join(name)
 }
 
 #[test]
 fn scipy_files_plain_and_compressed() {
     let expected: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(data("mat_expected.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(data("mat_expected.json")).unwrap()).unwrap();
     for file in ["mat_types.mat", "mat_types_z.mat"] {
         let vars = read_mat(&data(file)).unwrap();
         for (name, want) in expected.as_object().unwrap() {
@@ -38,7 +39,11 @@ fn scipy_files_plain_and_compressed() {
                 .map(|v| v.as_f64().unwrap())
                 .collect();
             assert_eq!(got, want_v, "{file}:{name} values (column-major)");
-            assert_eq!(var.logical, want["logical"].as_bool().unwrap(), "{file}:{name}");
+            assert_eq!(
+                var.logical,
+                want["logical"].as_bool().unwrap(),
+                "{file}:{name}"
+            );
         }
     }
 }
@@ -52,14 +57,24 @@ fn obs_mask_and_plane() {
         assert_eq!(m.bb_min(), [-10.0, -10.0, -20.0]);
         assert_eq!(m.bb_max(), [70.0, 70.0, 10.0]);
     }
-    assert_eq!(read_plane(&data("golden_plane.mat")).unwrap(), [0.0, 0.0, 1.0, 10.0]);
+    assert_eq!(
+        read_plane(&data("golden_plane.mat")).unwrap(),
+        [0.0, 0.0, 1.0, 10.0]
+    );
 }
 
 #[test]
 fn errors_name_the_file_and_what_was_expected() {
-    let e = ObsMask::read(&data("mat_types.mat")).unwrap_err().to_string();
-    assert!(e.contains("mat_types.mat") && e.contains("expected a variable 'ObsMask'"), "{e}");
-    let e = read_plane(&data("golden_obsmask.mat")).unwrap_err().to_string();
+    let e = ObsMask::read(&data("mat_types.mat"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("mat_types.mat") && e.contains("expected a variable 'ObsMask'"),
+        "{e}"
+    );
+    let e = read_plane(&data("golden_obsmask.mat"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("'P'"), "{e}");
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("cut.mat");
@@ -67,7 +82,9 @@ fn errors_name_the_file_and_what_was_expected() {
     std::fs::write(&bad, &bytes[..bytes.len() / 2]).unwrap();
     let e = ObsMask::read(&bad).unwrap_err().to_string();
     assert!(e.contains("cut.mat") && e.contains("truncated"), "{e}");
-    let e = read_plane(&dir.path().join("missing.mat")).unwrap_err().to_string();
+    let e = read_plane(&dir.path().join("missing.mat"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("missing.mat"), "{e}");
     std::fs::write(&bad, b"not a mat file").unwrap();
     let e = read_mat(&bad).unwrap_err().to_string();

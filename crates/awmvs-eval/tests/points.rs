@@ -7,7 +7,9 @@ use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
 
 fn data(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/eval").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/data/eval")
+        .join(name)
 }
 
 fn cfg(max_dist: f64, tau: &[f64]) -> PointEvalConfig {
@@ -43,8 +45,22 @@ fn shifted_copy_has_the_shift_as_accuracy_and_completeness() {
     assert_eq!(r.overall, Some(0.25));
     assert_eq!(r.accuracy_median, Some(0.25));
     // Below τ = 0.2 nothing, below 0.3 everything.
-    assert_eq!((r.scores[0].precision, r.scores[0].recall, r.scores[0].fscore), (0.0, 0.0, 0.0));
-    assert_eq!((r.scores[1].precision, r.scores[1].recall, r.scores[1].fscore), (1.0, 1.0, 1.0));
+    assert_eq!(
+        (
+            r.scores[0].precision,
+            r.scores[0].recall,
+            r.scores[0].fscore
+        ),
+        (0.0, 0.0, 0.0)
+    );
+    assert_eq!(
+        (
+            r.scores[1].precision,
+            r.scores[1].recall,
+            r.scores[1].fscore
+        ),
+        (1.0, 1.0, 1.0)
+    );
 }
 
 #[test]
@@ -87,11 +103,22 @@ fn fscore_on_a_constructed_case() {
     assert!(close(s.fscore, 2.0 * 0.4 * 0.6 / 1.0, 1e-12));
     let s = r.scores[1];
     assert_eq!((s.precision, s.recall, s.fscore), (10.0 / 15.0, 1.0, 0.8));
-    assert!(close(r.accuracy.unwrap(), (6.0 * 0.125 + 4.0 * 0.875) / 10.0, 1e-12));
+    assert!(close(
+        r.accuracy.unwrap(),
+        (6.0 * 0.125 + 4.0 * 0.875) / 10.0,
+        1e-12
+    ));
     assert_eq!(r.counts.accuracy_below_max_dist, 10);
     // The JSON keys are the issue's, with τ as written.
     let j = r.to_json();
-    for k in ["accuracy", "completeness", "overall", "precision@0.5", "recall@5", "fscore@5"] {
+    for k in [
+        "accuracy",
+        "completeness",
+        "overall",
+        "precision@0.5",
+        "recall@5",
+        "fscore@5",
+    ] {
         assert!(j.get(k).is_some(), "missing {k} in {j}");
     }
     assert_eq!(j["fscore@5"], 0.8);
@@ -120,7 +147,10 @@ fn thinning_spacing_maximality_and_determinism() {
     let s = 0.2;
     let kept = downsample(&pts, s, 42);
     assert!(kept.len() > 100 && kept.len() < pts.len(), "{}", kept.len());
-    assert!(kept.windows(2).all(|w| w[0] < w[1]), "ascending, no duplicates");
+    assert!(
+        kept.windows(2).all(|w| w[0] < w[1]),
+        "ascending, no duplicates"
+    );
     // No two kept points within s.
     for (a, &i) in kept.iter().enumerate() {
         for &j in &kept[a + 1..] {
@@ -130,11 +160,22 @@ fn thinning_spacing_maximality_and_determinism() {
     // Every dropped point has a kept point within s (greedy maximality).
     let set: std::collections::HashSet<usize> = kept.iter().copied().collect();
     for i in (0..pts.len()).filter(|i| !set.contains(i)) {
-        assert!(kept.iter().any(|&k| d2(&pts[i], &pts[k]) <= s * s), "{i} dropped alone");
+        assert!(
+            kept.iter().any(|&k| d2(&pts[i], &pts[k]) <= s * s),
+            "{i} dropped alone"
+        );
     }
     assert_eq!(downsample(&pts, s, 42), kept, "same seed, same points");
-    assert_ne!(downsample(&pts, s, 43), kept, "the seed orders the greedy pass");
-    assert_eq!(downsample(&pts, 0.0, 42).len(), pts.len(), "0 disables thinning");
+    assert_ne!(
+        downsample(&pts, s, 43),
+        kept,
+        "the seed orders the greedy pass"
+    );
+    assert_eq!(
+        downsample(&pts, 0.0, 42).len(),
+        pts.len(),
+        "0 disables thinning"
+    );
 }
 
 #[test]
@@ -173,8 +214,14 @@ fn thinning_inside_eval_and_thread_count_independence() {
 #[test]
 fn mask_inbound_box_and_plane_on_a_hand_written_mask() {
     // Voxels x = 0, 1, 2 (Res 1, BB from 0); only 0 and 2 observed.
-    let mask = ObsMask::new([3, 1, 1], vec![true, false, true], [0.0; 3], [2.0, 0.0, 0.0], 1.0)
-        .unwrap();
+    let mask = ObsMask::new(
+        [3, 1, 1],
+        vec![true, false, true],
+        [0.0; 3],
+        [2.0, 0.0, 0.0],
+        1.0,
+    )
+    .unwrap();
     let plane = [0.0, 0.0, 1.0, 1.0]; // z > −1
     let pred: Vec<[f32; 3]> = vec![
         [0.0, 0.0, 0.125],
@@ -186,7 +233,7 @@ fn mask_inbound_box_and_plane_on_a_hand_written_mask() {
         [0.0, 0.0, 0.0],
         [1.0, 0.0, 0.0],
         [2.0, 0.0, 0.0],
-        [1.0, 0.0, -5.0],      // below the plane: not scored for completeness
+        [1.0, 0.0, -5.0],     // below the plane: not scored for completeness
         [1000.0, 0.0, 0.375], // near the dropped far point: must not find it
     ];
     let c = PointEvalConfig {
@@ -218,11 +265,15 @@ fn non_finite_points_are_dropped_and_empty_inputs_handled() {
     let mut pred = gt.clone();
     pred.push([f32::NAN, 0.0, 0.0]);
     pred.push([0.0, f32::INFINITY, 0.0]);
-    let r = eval_points(&pred, &gt, &cfg(20.0, &[0.5]), None, None).unwrap().report;
+    let r = eval_points(&pred, &gt, &cfg(20.0, &[0.5]), None, None)
+        .unwrap()
+        .report;
     assert_eq!(r.counts.pred_nonfinite, 2);
     assert_eq!(r.accuracy, Some(0.0));
     // An empty prediction: no accuracy, no completeness, zero scores, no panic.
-    let r = eval_points(&[], &gt, &cfg(20.0, &[0.5]), None, None).unwrap().report;
+    let r = eval_points(&[], &gt, &cfg(20.0, &[0.5]), None, None)
+        .unwrap()
+        .report;
     assert_eq!((r.accuracy, r.completeness, r.overall), (None, None, None));
     assert_eq!(r.scores[0].fscore, 0.0);
     assert!(r.to_json()["accuracy"].is_null());
@@ -235,8 +286,12 @@ fn non_finite_points_are_dropped_and_empty_inputs_handled() {
 fn golden_numbers_from_scipy() {
     let golden: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(data("golden.json")).unwrap()).unwrap();
-    let gt = awmvs_io::read_ply(&data("golden_gt.ply")).unwrap().positions;
-    let pred = awmvs_io::read_ply(&data("golden_pred.ply")).unwrap().positions;
+    let gt = awmvs_io::read_ply(&data("golden_gt.ply"))
+        .unwrap()
+        .positions;
+    let pred = awmvs_io::read_ply(&data("golden_pred.ply"))
+        .unwrap()
+        .positions;
     let plane = read_plane(&data("golden_plane.mat")).unwrap();
     let c = PointEvalConfig {
         downsample: 0.0,
