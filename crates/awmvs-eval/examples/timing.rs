@@ -26,6 +26,30 @@ fn surface(rng: &mut ChaCha8Rng, n: usize, x_max: f64, noise: f64) -> Vec<[f32; 
         .collect()
 }
 
+/// CPU seconds (user + system) of this process so far, from /proc (Linux); wall time on a
+/// shared machine says more about the neighbours than about us.
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the ")" that closes the command name; utime and stime are fields 14, 15.
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0) // USER_HZ is 100 on Linux
+}
+
+/// Runs `f`, printing wall and CPU seconds.
+fn timed<T>(what: &str, f: impl FnOnce() -> T) -> T {
+    let (t, c) = (Instant::now(), cpu_seconds());
+    let out = f();
+    let cpu = c.zip(cpu_seconds()).map(|(a, b)| b - a);
+    println!(
+        "{what}: {:.2} s wall, {} s CPU",
+        t.elapsed().as_secs_f64(),
+        cpu.map_or("?".into(), |c| format!("{c:.2}"))
+    );
+    out
+}
+
 fn main() {
     let millions: f64 = std::env::args()
         .nth(1)
@@ -44,43 +68,35 @@ fn main() {
     let cfg = PointEvalConfig::default();
 
     let f: Vec<[f64; 3]> = pred.iter().map(|p| p.map(f64::from)).collect();
-    let t = Instant::now();
-    let kept = downsample(&f, cfg.downsample, cfg.seed);
+    let kept = timed("thinning alone", || {
+        downsample(&f, cfg.downsample, cfg.seed)
+    });
     println!(
-        "thinning to {} mm: {} points kept, {:.2} s",
-        cfg.downsample,
+        "  {} of {} points kept at {} mm",
         kept.len(),
-        t.elapsed().as_secs_f64()
+        f.len(),
+        cfg.downsample
     );
 
-    let t = Instant::now();
-    let r = match eval_points(&pred, &gt, &cfg, None, None) {
+    let r = match timed("eval_points (thinning + 2 k-d trees + queries)", || {
+        eval_points(&pred, &gt, &cfg, None, None)
+    }) {
         Ok(e) => e.report,
         Err(e) => {
             eprintln!("error: {e}");
             std::process::exit(1);
         }
     };
-    println!(
-        "eval_points (thinning + 2 k-d trees + {} queries): {:.2} s",
-        r.counts.pred_in_mask + r.counts.gt_above_plane,
-        t.elapsed().as_secs_f64()
-    );
     print!("{}", r.table());
 
     let no_thin = PointEvalConfig {
         downsample: 0.0,
         ..cfg
     };
-    let t = Instant::now();
-    if let Err(e) = eval_points(&pred, &gt, &no_thin, None, None) {
+    if let Err(e) = timed("eval_points without thinning (all points queried)", || {
+        eval_points(&pred, &gt, &no_thin, None, None)
+    }) {
         eprintln!("error: {e}");
         std::process::exit(1);
     }
-    println!(
-        "eval_points without thinning ({} + {} queries): {:.2} s",
-        pred.len(),
-        gt.len(),
-        t.elapsed().as_secs_f64()
-    );
 }
