@@ -33,6 +33,8 @@ enum Command {
     Demo(commands::demo::Args),
     /// Metrics: `eval depth` (depth maps vs GT) and `eval points` (DTU accuracy/completeness, F-score).
     Eval(commands::eval::Args),
+    /// Filter depth maps (confidence + D²HC dynamic consistency) and fuse them into a point cloud.
+    Fuse(commands::fuse::Args),
     /// Predict a depth and confidence map per view with the network (streaming over depth).
     Predict(commands::predict::Args),
     /// Benchmarks: `bench net` times the network (training and streaming inference, peak RSS).
@@ -65,6 +67,7 @@ fn main() -> std::process::ExitCode {
         Command::Info(args) => commands::info::run(args),
         Command::Demo(args) => commands::demo::run(args),
         Command::Eval(args) => commands::eval::run(args),
+        Command::Fuse(args) => commands::fuse::run(args),
         Command::Predict(args) => commands::predict::run(args),
         Command::Bench(args) => commands::bench::run(args),
         Command::Train(args) => commands::train::run(args),
