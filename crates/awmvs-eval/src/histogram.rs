@@ -1,11 +1,13 @@
 //! Error histograms and a plain raster rendering of them.
 //!
-//! The PNG has no text on purpose (no font dependency in a metrics crate): bin edges, counts
-//! and the marked thresholds are in the JSON report and on stdout, and the picture is for a
-//! glance at the shape (a long tail, a bimodal error, clipping at the outlier cut).
+//! The picture is for a glance at the shape (a long tail, a bimodal error, clipping at the
+//! outlier cut); the exact bin counts are in the JSON report.
 
 use awmvs_core::RgbImage;
+use plotters::prelude::*;
+use plotters::style::{FontStyle, register_font};
 use serde::{Deserialize, Serialize};
+use std::sync::Once;
 
 /// Counts of values in equal bins over `[0, upper)`, plus the values at or above `upper`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -58,76 +60,120 @@ impl Histogram {
     }
 }
 
-const PANEL_W: usize = 640;
-const PANEL_H: usize = 200;
-const MARGIN: usize = 16;
-const GAP: usize = 12;
-const OVERFLOW_W: usize = 16;
+/// DejaVu Sans Mono, the font awmvs-net embeds for its training curves (Bitstream Vera
+/// licence beside it): text without any system font at run time.
+static FONT: &[u8] = include_bytes!("../../awmvs-net/assets/DejaVuSansMono.ttf");
+static REGISTER: Once = Once::new();
 
-/// Renders the histograms as panels stacked top to bottom: grey bars (linear height, scaled
-/// to each panel's largest bin), black axes, red lines at the marks, an orange overflow bar.
-pub fn render(histograms: &[&Histogram]) -> RgbImage {
-    let n = histograms.len().max(1);
-    let mut img = RgbImage::filled(PANEL_W, PANEL_H * n, [255, 255, 255]);
-    for (p, h) in histograms.iter().enumerate() {
-        draw_panel(&mut img, p * PANEL_H, h);
-    }
-    img
-}
+/// Size of one panel in pixels.
+const PANEL_W: u32 = 900;
+const PANEL_H: u32 = 320;
+const BAR: RGBColor = RGBColor(110, 110, 120);
+const OVERFLOW: RGBColor = RGBColor(240, 150, 30);
+const MARK: RGBColor = RGBColor(220, 30, 30);
 
-fn fill(img: &mut RgbImage, x0: usize, x1: usize, y0: usize, y1: usize, c: [u8; 3]) {
-    let (w, h) = img.dims();
-    for y in y0.min(h)..y1.min(h) {
-        for x in x0.min(w)..x1.min(w) {
-            *img.at_mut(x, y) = c;
+/// Renders the histograms as panels stacked top to bottom with plotters: grey bars (linear
+/// counts), red lines at the marks (labelled), the values ≥ `upper` as one orange bar at the
+/// right, and the title, totals and axis labels as text.
+pub fn render(histograms: &[&Histogram]) -> Result<RgbImage, String> {
+    REGISTER.call_once(|| {
+        // A font that does not parse leaves plotters without text; the bars still draw.
+        let _ = register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+    let n = histograms.len().max(1) as u32;
+    let (w, h) = (PANEL_W, PANEL_H * n);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let panels = root.split_evenly((n as usize, 1));
+        for (area, hist) in panels.iter().zip(histograms) {
+            draw_panel(area, hist).map_err(|e| format!("drawing the histogram: {e}"))?;
         }
+        root.present()
+            .map_err(|e| format!("drawing the histogram: {e}"))?;
     }
+    let pixels = buf
+        .chunks_exact(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect::<Vec<_>>();
+    RgbImage::from_vec(w as usize, h as usize, pixels)
+        .ok_or_else(|| "drawing the histogram: wrong buffer size".to_string())
 }
 
-fn draw_panel(img: &mut RgbImage, top: usize, h: &Histogram) {
-    let plot_x0 = MARGIN;
-    let plot_x1 = PANEL_W - MARGIN - GAP - OVERFLOW_W;
-    let base = top + PANEL_H - MARGIN;
-    let plot_h = PANEL_H - 2 * MARGIN;
-    let max = h
+type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+
+fn draw_panel(area: &Area<'_>, h: &Histogram) -> Result<(), Box<dyn std::error::Error>> {
+    let bins = h.counts.len().max(1) as f64;
+    // Room for the overflow bar: two bin widths past `upper`, after a one-bin gap.
+    let x_max = h.upper + 3.0 * h.bin_width;
+    let y_max = h
         .counts
         .iter()
         .copied()
         .chain([h.overflow])
         .max()
         .unwrap_or(0)
-        .max(1);
-    let height = |c: u64| ((c as f64 / max as f64) * plot_h as f64).round() as usize;
-    let bins = h.counts.len().max(1);
-    let span = plot_x1 - plot_x0;
-    for (i, &c) in h.counts.iter().enumerate() {
-        let x0 = plot_x0 + i * span / bins;
-        let x1 = (plot_x0 + (i + 1) * span / bins).max(x0 + 1);
-        // One-pixel gaps between bars when they are wide enough to afford it.
-        let x1b = if x1 - x0 > 3 { x1 - 1 } else { x1 };
-        fill(img, x0, x1b, base - height(c), base, [110, 110, 120]);
-    }
-    let ox = PANEL_W - MARGIN - OVERFLOW_W;
-    fill(
-        img,
-        ox,
-        ox + OVERFLOW_W,
-        base - height(h.overflow),
-        base,
-        [240, 150, 30],
+        .max(1) as f64;
+    let caption = format!(
+        "{}: {} values ({} ≥ {}, orange)",
+        h.what,
+        h.total(),
+        h.overflow,
+        short(h.upper)
     );
-    for &m in &h.marks {
-        if m.is_finite() && m >= 0.0 && m <= h.upper {
-            let x = plot_x0 + ((m / h.upper) * span as f64).round() as usize;
-            fill(img, x, x + 1, top + MARGIN, base, [220, 30, 30]);
-        }
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(34)
+        .y_label_area_size(64)
+        .build_cartesian_2d(0.0..x_max, 0.0..y_max * 1.05)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .light_line_style(WHITE)
+        .x_desc(format!("{} bins of {}", bins, short(h.bin_width)))
+        .y_desc("count")
+        .x_label_formatter(&|x| short(*x))
+        .y_label_formatter(&|y| format!("{y:.0}"))
+        .label_style(("sans-serif", 13))
+        .draw()?;
+    chart.draw_series(h.counts.iter().enumerate().map(|(i, &c)| {
+        let x0 = i as f64 * h.bin_width;
+        Rectangle::new(
+            [(x0, 0.0), (x0 + h.bin_width * 0.92, c as f64)],
+            BAR.filled(),
+        )
+    }))?;
+    let ox = h.upper + h.bin_width;
+    chart.draw_series(std::iter::once(Rectangle::new(
+        [(ox, 0.0), (ox + 2.0 * h.bin_width, h.overflow as f64)],
+        OVERFLOW.filled(),
+    )))?;
+    for &m in h
+        .marks
+        .iter()
+        .filter(|m| m.is_finite() && **m >= 0.0 && **m <= h.upper)
+    {
+        chart.draw_series(LineSeries::new(
+            [(m, 0.0), (m, y_max)],
+            MARK.stroke_width(1),
+        ))?;
+        chart.draw_series(std::iter::once(Text::new(
+            short(m),
+            (m, y_max),
+            ("sans-serif", 12).into_font().color(&MARK),
+        )))?;
     }
-    // Axes: the baseline under the bars and a y axis at the left.
-    fill(img, plot_x0, PANEL_W - MARGIN, base, base + 1, [0, 0, 0]);
-    fill(img, plot_x0 - 1, plot_x0, top + MARGIN, base + 1, [0, 0, 0]);
-    // Panel separator.
-    if top > 0 {
-        fill(img, 0, PANEL_W, top, top + 1, [200, 200, 200]);
+    Ok(())
+}
+
+/// A compact number for labels: `5`, `0.25`, `1.2e-5`.
+fn short(v: f64) -> String {
+    if v == 0.0 || (1e-3..1e5).contains(&v.abs()) {
+        let s = format!("{v:.3}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        format!("{v:.1e}")
     }
 }
 
@@ -145,18 +191,29 @@ mod tests {
     }
 
     #[test]
-    fn renders_bars_marks_and_overflow() {
+    fn renders_bars_marks_overflow_and_text() {
         let mut h = Histogram::new("x", 4.0, 4, vec![2.0]);
         h.extend([0.5, 0.5, 5.0]);
-        let img = render(&[&h, &h]);
-        assert_eq!(img.dims(), (PANEL_W, 2 * PANEL_H));
-        // The tallest bar (bin 0) reaches the top of the plot area.
-        assert_eq!(*img.at(MARGIN + 5, MARGIN + 1), [110, 110, 120]);
-        // The red mark at 2.0 sits in the middle of the plot span.
-        let span = PANEL_W - 2 * MARGIN - GAP - OVERFLOW_W;
-        assert_eq!(*img.at(MARGIN + span / 2, PANEL_H / 2), [220, 30, 30]);
-        // Overflow bar, half height.
-        let ox = PANEL_W - MARGIN - OVERFLOW_W + 2;
-        assert_eq!(*img.at(ox, PANEL_H - MARGIN - 2), [240, 150, 30]);
+        let img = render(&[&h, &h]).unwrap();
+        assert_eq!(img.dims(), (PANEL_W as usize, 2 * PANEL_H as usize));
+        let count = |c: RGBColor| img.data().iter().filter(|p| **p == [c.0, c.1, c.2]).count();
+        assert!(count(BAR) > 1000, "bars drawn");
+        assert!(count(OVERFLOW) > 200, "overflow bar drawn");
+        assert!(count(MARK) > 100, "mark drawn");
+        // Text: dark anti-aliased pixels that are neither bars nor axes.
+        let grey = img
+            .data()
+            .iter()
+            .filter(|p| p[0] == p[1] && p[1] == p[2] && p[0] > 30 && p[0] < 200)
+            .count();
+        assert!(grey > 200, "labels drawn ({grey} grey pixels)");
+    }
+
+    #[test]
+    fn short_labels() {
+        assert_eq!(short(5.0), "5");
+        assert_eq!(short(0.25), "0.25");
+        assert_eq!(short(0.0), "0");
+        assert_eq!(short(1.2e-5), "1.2e-5");
     }
 }

@@ -130,7 +130,8 @@ fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
 }
 
 fn write_histogram(path: &Path, hists: &[&awmvs_eval::Histogram]) -> Result<()> {
-    awmvs_io::write_png_rgb8(path, &awmvs_eval::render_histograms(hists))?;
+    let img = awmvs_eval::render_histograms(hists).map_err(anyhow::Error::msg)?;
+    awmvs_io::write_png_rgb8(path, &img)?;
     tracing::info!("wrote {}", path.display());
     Ok(())
 }
