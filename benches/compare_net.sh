@@ -3,14 +3,17 @@
 # shapes on this machine, one after the other, and prints awmvs's table with the PyTorch time,
 # RSS and the ratios awmvs / PyTorch beside each case.
 #
-#   benches/compare_net.sh [--quick] [--python PATH] [--out DIR] [--threads N] [-- AWMVS_ARGS...]
+#   benches/compare_net.sh [--quick] [--python PATH] [--out DIR] [--threads N] [--max-rss-gb GB]
+#                          [-- AWMVS_ARGS...]
 #
 #   --quick        estimates from small probes only (about a minute each)
 #   --python PATH  the Python of a venv with torch (default: $TORCH_PYTHON, else
 #                  /work/venv-torch/bin/python); without torch, only awmvs's table is printed
 #   --out DIR      where pytorch.json, awmvs.json and the logs go (default: target/bench-net)
-#   --threads N    compute threads for both (default: one per core)
-#   -- ARGS        passed on to `awmvs bench net` (e.g. --max-rss-gb 12)
+#   --threads N    compute threads for both (default: one per core; 1 is far steadier on a
+#                  loaded machine)
+#   --max-rss-gb GB  cases estimated above this peak RSS are not run, by either (default 16)
+#   -- ARGS        passed on to `awmvs bench net` (e.g. --views-infer 5)
 #
 # The awmvs binary is built with `cargo build --release -p awmvs-cli` ($CARGO_TARGET_DIR is
 # honoured) unless $AWMVS_BIN names one. Wall-clock timings: run it on a quiet machine; both
@@ -22,6 +25,7 @@ python="${TORCH_PYTHON:-/work/venv-torch/bin/python}"
 out="$root/target/bench-net"
 quick=()
 threads=()
+max_rss=(--max-rss-gb 16)
 extra=()
 while [[ $# -gt 0 ]]; do
     case "$1" in
@@ -30,7 +34,8 @@ while [[ $# -gt 0 ]]; do
         --out) out="$2"; shift 2 ;;
         --threads) threads=(--threads "$2"); shift 2 ;;
         --) shift; extra=("$@"); break ;;
-        -h|--help) sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        --max-rss-gb) max_rss=(--max-rss-gb "$2"); shift 2 ;;
+        -h|--help) sed -n '2,/^set -e/p' "$0" | grep '^#' | sed 's/^# \{0,1\}//'; exit 0 ;;
         *) echo "compare_net.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
     esac
 done
@@ -49,7 +54,7 @@ echo "== load average: $(cut -d' ' -f1-3 /proc/loadavg 2>/dev/null || echo n/a)"
 if [[ -x "$python" ]] && "$python" -c "import torch" 2>/dev/null; then
     echo "== PyTorch baseline ($python)"
     rm -f "$out/pytorch.json"
-    if "$python" "$root/benches/pytorch_net_bench.py" "${quick[@]}" "${threads[@]}" \
+    if "$python" "$root/benches/pytorch_net_bench.py" "${quick[@]}" "${threads[@]}" "${max_rss[@]}" \
         --json "$out/pytorch.json" | tee "$out/pytorch.log"; then
         baseline=(--baseline "$out/pytorch.json")
     else
@@ -61,6 +66,6 @@ else
 fi
 
 echo "== awmvs bench net"
-"$awmvs" bench net "${quick[@]}" "${threads[@]}" "${baseline[@]}" --json "$out/awmvs.json" \
-    "${extra[@]}" | tee "$out/awmvs.log"
-echo "== results in $out (pytorch.json, awmvs.json, logs)"
+"$awmvs" bench net "${quick[@]}" "${threads[@]}" "${max_rss[@]}" "${baseline[@]}" \
+    --json "$out/awmvs.json" "${extra[@]}" | tee "$out/awmvs.log"
+echo "== results in $out: $(cd "$out" && ls -- *.json *.log 2>/dev/null | tr '\n' ' ')"

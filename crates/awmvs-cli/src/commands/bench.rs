@@ -165,6 +165,18 @@ struct Estimate {
     rss_mb: Option<f64>,
 }
 
+/// The median (the mean of the middle two for an even count, as Python's statistics.median).
+fn median(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => f64::NAN,
+        _ if n % 2 == 1 => v[n / 2],
+        _ => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
 fn min_time(run: &case::DepthRun) -> f64 {
     run.times.iter().copied().fold(f64::INFINITY, f64::min)
 }
@@ -633,9 +645,8 @@ fn measure_case(
             result.note = format!("timed out after {:.0} s; {}", 2.0 * limit_s, result.note);
         }
         Some(run) => {
-            let mut times = run.times.clone();
-            times.sort_by(f64::total_cmp);
-            result.ms = times[times.len() / 2] * 1e3;
+            let times = run.times.clone();
+            result.ms = median(&times) * 1e3;
             result.rss_mb = run.rss_mb;
             result.how = How::Run;
             result.reps = Some(times.len());
@@ -724,6 +735,14 @@ mod tests {
         let e128 = p.estimate(&case(Kind::Infer, 1600, 1200, 128));
         assert_eq!(e.rss_mb, e128.rss_mb);
         assert_eq!(p.describe(), "est from D=2,12 at 160x128 and 320x256");
+    }
+
+    #[test]
+    fn median_matches_python() {
+        assert_eq!(median(&[3.0]), 3.0);
+        assert_eq!(median(&[4.0, 2.0]), 3.0);
+        assert_eq!(median(&[5.0, 1.0, 2.0]), 2.0);
+        assert!(median(&[]).is_nan());
     }
 
     #[test]
