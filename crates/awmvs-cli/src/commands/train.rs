@@ -300,8 +300,20 @@ pub fn run(args: Args) -> Result<()> {
             "the run is already at step {start}: nothing to do (raise --steps or --epochs)"
         );
     }
-    ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst))
-        .context("installing the Ctrl-C handler")?;
+    // First Ctrl-C: finish the current step, save, exit 0. Second: quit at once (the last
+    // checkpoint stays as it was), for a step that takes too long to wait for.
+    ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::SeqCst) {
+            eprintln!(
+                "\ninterrupted again: exiting without saving (the last checkpoint is intact)"
+            );
+            std::process::exit(130);
+        }
+        eprintln!(
+            "\nCtrl-C: saving a checkpoint after this step (Ctrl-C again to quit without saving)"
+        );
+    })
+    .context("installing the Ctrl-C handler")?;
 
     let pb = progress::bar(until.saturating_sub(start), "train");
     let mut last_val: Option<(u64, f64, f64)> = None;

@@ -557,7 +557,7 @@ impl Trainer {
                 .history
                 .iter()
                 .any(|r| r.split == Split::Val && r.step == 0);
-        if fresh {
+        if fresh && !stop.load(Ordering::SeqCst) {
             self.run_validation(observer)?;
         }
         let spe = self.state.steps_per_epoch;
