@@ -37,6 +37,8 @@ enum Command {
     Fuse(commands::fuse::Args),
     /// Predict a depth and confidence map per view with the network (streaming over depth).
     Predict(commands::predict::Args),
+    /// Predict depth maps and fuse them into a point cloud (predict + fuse, one config).
+    Reconstruct(commands::reconstruct::Args),
     /// Benchmarks: `bench net` times the network (training and streaming inference, peak RSS).
     Bench(commands::bench::Args),
     /// Train the network from a TOML config (checkpoints, exact --resume, metrics, curves).
@@ -69,6 +71,7 @@ fn main() -> std::process::ExitCode {
         Command::Eval(args) => commands::eval::run(args),
         Command::Fuse(args) => commands::fuse::run(args),
         Command::Predict(args) => commands::predict::run(args),
+        Command::Reconstruct(args) => commands::reconstruct::run(args),
         Command::Bench(args) => commands::bench::run(args),
         Command::Train(args) => commands::train::run(args),
     };

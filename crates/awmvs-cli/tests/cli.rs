@@ -211,3 +211,48 @@ fn predict_writes_depth_confidence_cams_and_previews() {
         toml::from_str(&std::fs::read_to_string(p.join("predict.toml")).unwrap()).unwrap();
     assert_eq!(saved["predict"]["depth_num"].as_integer(), Some(6));
 }
+
+#[test]
+fn reconstruct_runs_predict_then_fuse_with_one_config() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = awmvs(
+        &[
+            "synth", "--out", "s", "--views", "4", "--width", "40", "--height", "32",
+        ],
+        tmp.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    // One file configures both stages; an untrained network agrees with itself nowhere, so the
+    // fusion rejects (almost) everything and says so in its table.
+    std::fs::write(
+        tmp.path().join("r.toml"),
+        "[predict]\nviews = 3\ndepth_num = 6\n[fusion]\nconf_threshold = 0.0\n",
+    )
+    .unwrap();
+    let o = awmvs(
+        &[
+            "reconstruct",
+            "s",
+            "--out",
+            "r",
+            "--random-init",
+            "--config",
+            "r.toml",
+        ],
+        tmp.path(),
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    let err = String::from_utf8_lossy(&o.stderr);
+    // Either a (tiny) cloud or the fusion's clear "nothing left" error; never a crash.
+    assert!(
+        o.status.success() || err.contains("nothing left after filtering"),
+        "{}",
+        text(&o)
+    );
+    assert!(tmp.path().join("r/depth/00000003.pfm").exists());
+    // Fusion sees all the scene's sources, not only the 2 the network used.
+    let pairs = awmvs_io::read_pair(&tmp.path().join("r/pair.txt")).unwrap();
+    assert!(pairs.entries.iter().all(|e| e.sources.len() == 3), "{out}");
+    let saved = std::fs::read_to_string(tmp.path().join("r/predict.toml")).unwrap();
+    assert!(saved.contains("[fusion]"), "{saved}");
+}

@@ -6,5 +6,6 @@ pub mod eval;
 pub mod fuse;
 pub mod info;
 pub mod predict;
+pub mod reconstruct;
 pub mod synth;
 pub mod train;

@@ -62,18 +62,21 @@ pub enum SamplingName {
     InverseDepth,
 }
 
-/// What `predict.toml` holds: everything needed to reproduce the run.
+/// What `predict.toml` holds: everything needed to reproduce the run. The same file configures
+/// `awmvs reconstruct` (its `[fusion]` table is used there and ignored by `predict`).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PredictFile {
     pub predict: PredictConfig,
     pub net: NetConfig,
+    pub fusion: awmvs_fusion::FusionConfig,
     /// The weights used (`random` for --random-init).
     pub weights: String,
 }
 
 impl Args {
-    fn effective(&self) -> Result<PredictFile> {
+    /// The effective config: defaults, then the TOML file, then the flags.
+    pub fn effective(&self) -> Result<PredictFile> {
         let mut file = match &self.config {
             Some(path) => {
                 let text = std::fs::read_to_string(path)
@@ -194,7 +197,26 @@ pub fn predict_scene(
             skipped.len()
         );
     }
-    write_pairs(out, &done)?;
+    // Fusion checks each view against all its pair.txt sources (D²HC uses 10), not only the
+    // few the network saw: keep the scene's list, restricted to views that have a depth map.
+    let predicted: std::collections::HashSet<usize> = done.iter().map(|(id, _)| *id).collect();
+    let pairs: Vec<(usize, Vec<(usize, f64)>)> = done
+        .iter()
+        .map(|(id, used)| {
+            let all = scene
+                .pairs
+                .get(*id)
+                .map(|e| e.sources.clone())
+                .unwrap_or_else(|| used.clone());
+            (
+                *id,
+                all.into_iter()
+                    .filter(|(s, _)| predicted.contains(s))
+                    .collect(),
+            )
+        })
+        .collect();
+    write_pairs(out, &pairs)?;
     let text = toml::to_string_pretty(file)?;
     awmvs_io::write_atomic(&out.join("predict.toml"), |w| w.write_all(text.as_bytes()))?;
     tracing::info!(
