@@ -69,6 +69,11 @@ fn a_view_without_sources_is_a_clear_error() {
         depth_num: 4,
         ..Default::default()
     };
-    let err = predict_view(&net, &scene, 0, &cfg, &dev).unwrap_err().to_string();
-    assert!(err.contains("view 0") && err.contains("no source views"), "{err}");
+    let err = predict_view(&net, &scene, 0, &cfg, &dev)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("view 0") && err.contains("no source views"),
+        "{err}"
+    );
 }
