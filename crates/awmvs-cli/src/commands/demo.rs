@@ -62,6 +62,8 @@ pub fn run(args: Args) -> Result<()> {
         "pictures: {} (GT depth, Turbo colour map over each view's depth range)",
         previews.display()
     );
-    println!("next stages (network, fusion, evaluation) are not built yet; see README.md");
+    println!(
+        "no trained weights are shipped yet: reconstruct a scene with `awmvs reconstruct SCENE --out OUT --weights W` (see README.md)"
+    );
     Ok(())
 }
