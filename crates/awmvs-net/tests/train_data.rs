@@ -282,6 +282,33 @@ fn mvsnet_folders_load_as_generated() {
     }
 }
 
+#[test]
+fn a_folder_of_synthetic_scenes_expands_to_its_scenes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = SynthConfig {
+        num_views: 4,
+        width: 40,
+        height: 32,
+        ..SynthConfig::default()
+    };
+    awmvs_synth::write_training_set(&cfg, 3, tmp.path(), &|_| {}).unwrap();
+    let data = DataConfig::Mvsnet(awmvs_net::train::FolderData {
+        scenes: vec![tmp.path().to_path_buf()],
+        ..Default::default()
+    });
+    let (src, split) = TrainData::folder_source(&data).unwrap();
+    assert_eq!((src.len(), split), (3, ValSplit::Scenes { count: 1 }));
+    let scene = src.scene(2).unwrap();
+    assert!(scene.name.ends_with("scene_0002"), "{}", scene.name);
+    let empty = tempfile::tempdir().unwrap();
+    let data = DataConfig::Mvsnet(awmvs_net::train::FolderData {
+        scenes: vec![empty.path().to_path_buf()],
+        ..Default::default()
+    });
+    let err = TrainData::folder_source(&data).err().unwrap();
+    assert!(err.to_string().contains("no cams/"), "{err}");
+}
+
 /// Writes a one-scan DTU training folder (light 3) from a synthetic scene: cams, depths and
 /// pairs at the scene's size, images 4x larger (each pixel a 4x4 block, so the box downscale
 /// gives the scene's images back), 2-value depth lines `min interval`.

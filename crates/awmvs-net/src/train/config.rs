@@ -215,7 +215,9 @@ impl Default for SyntheticData {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FolderData {
-    /// Scene folders; relative paths are relative to the config file.
+    /// Scene folders, or folders of scene folders (as `awmvs synth --scenes K` writes: every
+    /// sub-folder with a `cams/` is a scene, in name order); relative paths are relative to the
+    /// config file.
     pub scenes: Vec<PathBuf>,
     /// Validation split (default: the last scene of the list).
     pub val: ValSplit,

@@ -68,7 +68,10 @@ impl TrainData {
                 } else {
                     CamFormat::Mvsnet
                 };
-                let scenes = d.scenes.iter().map(|p| (p.clone(), Some(kind))).collect();
+                let mut scenes = Vec::new();
+                for p in &d.scenes {
+                    scenes.extend(expand_scene_dir(p)?.into_iter().map(|p| (p, Some(kind))));
+                }
                 Ok((
                     Arc::new(CachedSource::folders(scenes, format, d.ranges())),
                     d.val,
@@ -108,6 +111,30 @@ impl TrainData {
             }
         }
     }
+}
+
+/// A scene folder (it has `cams/`) as itself, or a folder of scene folders (what
+/// `awmvs synth --scenes K` writes) as its scene sub-folders in name order.
+fn expand_scene_dir(path: &Path) -> Result<Vec<PathBuf>, TrainError> {
+    if path.join("cams").is_dir() {
+        return Ok(vec![path.to_path_buf()]);
+    }
+    let mut scenes = Vec::new();
+    let entries = std::fs::read_dir(path).map_err(|e| TrainError::io(path, e))?;
+    for entry in entries {
+        let p = entry.map_err(|e| TrainError::io(path, e))?.path();
+        if p.join("cams").is_dir() {
+            scenes.push(p);
+        }
+    }
+    if scenes.is_empty() {
+        return Err(TrainError::io(
+            path,
+            "neither a scene folder (no cams/) nor a folder of scene folders",
+        ));
+    }
+    scenes.sort();
+    Ok(scenes)
 }
 
 /// Scan numbers with a `Rectified/scan{N}_train` folder, ascending.
