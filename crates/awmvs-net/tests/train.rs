@@ -300,23 +300,25 @@ fn non_finite_loss_stops_and_keeps_the_last_good_checkpoint() {
     assert_eq!(files.state.step, step - 1);
 }
 
-/// Raising the stop flag (what Ctrl-C does) saves a checkpoint of the step reached and returns.
+/// Raising the stop flag (what Ctrl-C does) saves a checkpoint of the step reached and returns;
+/// a checkpoint just written for that step is not written twice.
 #[test]
 fn stop_flag_saves_a_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
     let src = source(2);
-    let cfg = tiny(10);
+    let mut cfg = tiny(10);
+    cfg.checkpoint_every = 2;
     let mut t = Trainer::new(cfg.clone(), dir.path(), data(&src, &cfg), None).unwrap();
     let stop = AtomicBool::new(false);
+    let mut saves = 0;
     let outcome = t
-        .run(10, &stop, &mut |e| {
-            if let Event::Step(r) = e
-                && r.step == 2
-            {
-                stop.store(true, Ordering::SeqCst);
-            }
+        .run(10, &stop, &mut |e| match e {
+            Event::Step(r) if r.step == 2 => stop.store(true, Ordering::SeqCst),
+            Event::Checkpoint(_) => saves += 1,
+            _ => {}
         })
         .unwrap();
+    assert_eq!(saves, 1);
     let RunOutcome::Stopped { step, checkpoint } = outcome else {
         panic!("expected Stopped, got {outcome:?}");
     };

@@ -172,11 +172,17 @@ pub fn save(
         let text = serde_json::to_string_pretty(&manifest)
             .map_err(|e| TrainError::io(tmp.join(MANIFEST_FILE), e))?;
         write_file(&tmp.join(MANIFEST_FILE), text.as_bytes())?;
-        if final_dir.exists() {
-            // A checkpoint of the same step (a re-run after a crash): replace it.
-            fs::remove_dir_all(&final_dir).map_err(|e| TrainError::io(&final_dir, e))?;
+        // A checkpoint of the same step (a re-run after a crash) is moved aside first and
+        // removed only once the new one is in place.
+        let old = root.join(format!(".old-{name}-{}", std::process::id()));
+        let replaced = final_dir.exists();
+        if replaced {
+            fs::rename(&final_dir, &old).map_err(|e| TrainError::io(&final_dir, e))?;
         }
         fs::rename(&tmp, &final_dir).map_err(|e| TrainError::io(&final_dir, e))?;
+        if replaced {
+            fs::remove_dir_all(&old).map_err(|e| TrainError::io(&old, e))?;
+        }
         if let Ok(d) = fs::File::open(&root) {
             // Best effort: persist the rename on file systems that need a directory sync.
             let _ = d.sync_all();

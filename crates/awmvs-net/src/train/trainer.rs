@@ -568,6 +568,20 @@ impl Trainer {
         Ok(dir)
     }
 
+    /// The checkpoint of the current step: the one already written, or a new one.
+    fn checkpoint_unless_saved(
+        &mut self,
+        observer: &mut dyn FnMut(Event<'_>),
+    ) -> Result<PathBuf, TrainError> {
+        let current = checkpoint::checkpoint_name(self.state.step);
+        match &self.last_checkpoint {
+            Some(p) if p.file_name().and_then(|n| n.to_str()) == Some(current.as_str()) => {
+                Ok(p.clone())
+            }
+            _ => self.checkpoint_and_report(observer),
+        }
+    }
+
     /// Trains until `until_step` steps are done (or `stop` is raised, checked between steps),
     /// reporting to `observer`, and writes a checkpoint at the end either way.
     ///
@@ -590,7 +604,7 @@ impl Trainer {
         let spe = self.state.steps_per_epoch;
         while self.state.step < until_step {
             if stop.load(Ordering::SeqCst) {
-                let checkpoint = self.checkpoint_and_report(observer)?;
+                let checkpoint = self.checkpoint_unless_saved(observer)?;
                 self.draw_curves()?;
                 return Ok(RunOutcome::Stopped {
                     step: self.state.step,
@@ -628,13 +642,7 @@ impl Trainer {
         {
             self.run_validation(observer)?;
         }
-        let current = checkpoint::checkpoint_name(self.state.step);
-        let checkpoint = match &self.last_checkpoint {
-            Some(p) if p.file_name().and_then(|n| n.to_str()) == Some(current.as_str()) => {
-                p.clone()
-            }
-            _ => self.checkpoint_and_report(observer)?,
-        };
+        let checkpoint = self.checkpoint_unless_saved(observer)?;
         self.draw_curves()?;
         Ok(RunOutcome::Finished { checkpoint })
     }
