@@ -1,11 +1,8 @@
 //! `awmvs fuse`: filter the predicted depth maps and fuse them into one point cloud.
 
-use crate::progress;
 use anyhow::{Context, Result};
 use awmvs_fusion::layout::{config_path, points_path};
-use awmvs_fusion::{
-    FusionConfig, FusionMethod, PlyEncoding, fuse_scene, load_views, progress_steps, write_outputs,
-};
+use awmvs_fusion::{FusionConfig, FusionMethod, PlyEncoding};
 use std::path::{Path, PathBuf};
 
 /// Filter depth maps (photometric: confidence; geometric: D²HC dynamic consistency, or
@@ -125,25 +122,14 @@ pub fn load_config(path: &Path) -> Result<FusionConfig> {
 pub fn run(args: Args) -> Result<()> {
     let cfg = args.config()?;
     let out = &args.out;
-    let loaded =
-        load_views(out).with_context(|| format!("reading the views of {}", out.display()))?;
-    for note in &loaded.notes {
-        tracing::warn!("{note}");
-    }
-    let n = loaded.views.len();
     tracing::info!(
-        "fusing {n} views of {} ({} method, conf_threshold {}, up to {} sources)",
+        "fusing {} ({} method, conf_threshold {}, up to {} sources)",
         out.display(),
         cfg.method,
         cfg.conf_threshold,
         cfg.max_sources
     );
-    let pb = progress::bar(progress_steps(n, &cfg) as u64, "fusing");
-    let result = fuse_scene(&loaded.views, &cfg, &|done| pb.set_position(done as u64));
-    pb.finish_and_clear();
-    let result = result.with_context(|| format!("fusing the views of {}", out.display()))?;
-    write_outputs(out, &result, &cfg)
-        .with_context(|| format!("writing the results under {}", out.display()))?;
+    let result = super::reconstruct::fuse_folder(out, &cfg)?;
     print!("{}", result.summary());
     println!(
         "wrote {} ({} points){}, {}",
