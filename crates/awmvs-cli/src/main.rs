@@ -2,6 +2,7 @@
 
 mod commands;
 mod progress;
+mod weights;
 
 use clap::{Parser, Subcommand};
 

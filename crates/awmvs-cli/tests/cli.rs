@@ -166,10 +166,64 @@ fn predict_writes_depth_confidence_cams_and_previews() {
         tmp.path(),
     );
     assert!(o.status.success(), "{}", text(&o));
-    // Without weights: one clear error, nothing half-written.
-    let o = awmvs(&["predict", "s", "--out", "p"], tmp.path());
+    // The plane sweep uses no network: naming weights for it is one clear error.
+    let o = awmvs(
+        &[
+            "predict",
+            "s",
+            "--out",
+            "p",
+            "--method",
+            "plane-sweep",
+            "--random-init",
+        ],
+        tmp.path(),
+    );
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--weights"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("uses no network"));
+    assert!(!tmp.path().join("p").exists());
+    let o = awmvs(
+        &[
+            "predict",
+            "s",
+            "--out",
+            "ps",
+            "--method",
+            "plane-sweep",
+            "--views",
+            "3",
+            "--depth-num",
+            "8",
+        ],
+        tmp.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let saved: toml::Value =
+        toml::from_str(&std::fs::read_to_string(tmp.path().join("ps/predict.toml")).unwrap())
+            .unwrap();
+    assert_eq!(saved["predict"]["method"].as_str(), Some("plane_sweep"));
+    assert_eq!(saved["weights"].as_str(), Some("none"));
+    for v in 0..3 {
+        // Every scored depth is one of the 8 planes of the view's range.
+        let d = awmvs_io::read_depth_pfm(&tmp.path().join(format!("ps/depth/{v:08}.pfm"))).unwrap();
+        let cam = awmvs_io::read_cam(
+            &tmp.path().join(format!("ps/cams/{v:08}_cam.txt")),
+            awmvs_io::CamFormat::Mvsnet,
+        )
+        .unwrap();
+        let awmvs_io::DepthLine::Full { min, interval, .. } = cam.depth else {
+            panic!("{:?}", cam.depth)
+        };
+        let scored: Vec<f32> = d.data().iter().copied().filter(|&x| x > 0.0).collect();
+        assert!(scored.len() > d.data().len() / 2, "{} scored", scored.len());
+        for x in scored {
+            let k = (f64::from(x) - min) / interval;
+            assert!(
+                (k - k.round()).abs() < 1e-3 && (-0.01..7.01).contains(&k),
+                "{x}"
+            );
+        }
+    }
     let o = awmvs(
         &[
             "predict",
@@ -207,6 +261,37 @@ fn predict_writes_depth_confidence_cams_and_previews() {
     }
     let pairs = awmvs_io::read_pair(&p.join("pair.txt")).unwrap();
     assert_eq!(pairs.entries.len(), 3);
+    // A subset (--only) still writes a valid pair.txt over all view ids; a second run into the
+    // same folder links the views both runs predicted.
+    for only in ["1", "0"] {
+        let o = awmvs(
+            &[
+                "predict",
+                "s",
+                "--out",
+                "q",
+                "--random-init",
+                "--views",
+                "3",
+                "--depth-num",
+                "6",
+                "--only",
+                only,
+            ],
+            tmp.path(),
+        );
+        assert!(o.status.success(), "{}", text(&o));
+        let pairs = awmvs_io::read_pair(&tmp.path().join("q/pair.txt")).unwrap();
+        assert_eq!(pairs.entries.len(), 3);
+        let ids = |v: usize| -> Vec<usize> {
+            pairs.get(v).unwrap().sources.iter().map(|s| s.0).collect()
+        };
+        if only == "1" {
+            assert!(ids(0).is_empty() && ids(1).is_empty() && ids(2).is_empty());
+        } else {
+            assert_eq!((ids(0), ids(1), ids(2)), (vec![1], vec![0], vec![]));
+        }
+    }
     let saved: toml::Value =
         toml::from_str(&std::fs::read_to_string(p.join("predict.toml")).unwrap()).unwrap();
     assert_eq!(saved["predict"]["depth_num"].as_integer(), Some(6));

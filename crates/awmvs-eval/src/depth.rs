@@ -1,8 +1,8 @@
 //! Depth-map metrics against a scene's ground-truth depth maps (mvs-notes §4.4).
 //!
 //! Predictions are matched to views by id: `PRED_DIR/NNNNNNNN.pfm` (any number of digits),
-//! or `PRED_DIR/depth_est/NNNNNNNN.pfm` (the MVSNet output layout) when PRED_DIR itself holds
-//! none. Every GT pixel with a valid depth (finite, > 0) counts: a pixel whose prediction is
+//! or, when PRED_DIR itself holds none, `PRED_DIR/depth/NNNNNNNN.pfm` (`awmvs predict`'s output)
+//! or `PRED_DIR/depth_est/NNNNNNNN.pfm` (the MVSNet output layout). Every GT pixel with a valid depth (finite, > 0) counts: a pixel whose prediction is
 //! invalid, or whose view has no prediction file at all, is a miss in every threshold share
 //! and lowers coverage, so a method cannot improve its numbers by predicting less. Errors
 //! (mean, median) are over the covered pixels only, which is why coverage is reported beside
@@ -87,7 +87,8 @@ pub struct DepthReport {
     pub config: DepthEvalConfig,
 }
 
-/// Prediction files by view id: `NNNN.pfm` in `dir`, else in `dir/depth_est`.
+/// Prediction files by view id: `NNNN.pfm` in `dir`, else in `dir/depth` (awmvs predict), else
+/// in `dir/depth_est` (MVSNet).
 pub fn prediction_files(dir: &Path) -> Result<BTreeMap<usize, PathBuf>, EvalError> {
     if !dir.is_dir() {
         return Err(awmvs_io::IoError::invalid(
@@ -96,24 +97,19 @@ pub fn prediction_files(dir: &Path) -> Result<BTreeMap<usize, PathBuf>, EvalErro
         )
         .into());
     }
-    let found = numbered_pfms(dir)?;
-    if !found.is_empty() {
-        return Ok(found);
+    for sub in [dir.to_path_buf(), dir.join("depth"), dir.join("depth_est")] {
+        if sub.is_dir() {
+            let found = numbered_pfms(&sub)?;
+            if !found.is_empty() {
+                return Ok(found);
+            }
+        }
     }
-    let sub = dir.join("depth_est");
-    let found = if sub.is_dir() {
-        numbered_pfms(&sub)?
-    } else {
-        BTreeMap::new()
-    };
-    if found.is_empty() {
-        return Err(awmvs_io::IoError::invalid(
-            dir,
-            "expected predicted depth maps named NNNNNNNN.pfm (the view id) here or in depth_est/, found none",
-        )
-        .into());
-    }
-    Ok(found)
+    Err(awmvs_io::IoError::invalid(
+        dir,
+        "expected predicted depth maps named NNNNNNNN.pfm (the view id) here, in depth/ or in depth_est/, found none",
+    )
+    .into())
 }
 
 fn numbered_pfms(dir: &Path) -> Result<BTreeMap<usize, PathBuf>, EvalError> {

@@ -165,13 +165,8 @@ impl AwmvsNet {
             return Err(io_err("no such file".into()));
         }
         let result = if is_safetensors(path) {
-            let mut store = SafetensorsStore::from_file(path)
-                .remap(remapper(true)?)
-                .with_from_adapter(PyTorchToBurnAdapter)
-                .allow_partial(true)
-                .validate(false);
-            self.load_from(&mut store)
-                .map_err(|e| io_err(e.to_string()))?
+            self.load_safetensors_store(SafetensorsStore::from_file(path))
+                .map_err(io_err)?
         } else {
             let mut store = PytorchStore::from_file(path)
                 .remap(remapper(true)?)
@@ -185,6 +180,32 @@ impl AwmvsNet {
                 .map_err(|e| io_err(e.to_string()))?
         };
         finish(path, result, options)
+    }
+
+    /// Loads safetensors weights held in memory (the weights built into the binary); `label`
+    /// names them in errors.
+    pub fn load_safetensors_bytes(
+        &mut self,
+        bytes: &[u8],
+        label: &Path,
+        options: &LoadOptions,
+    ) -> Result<LoadReport, NetError> {
+        let result = self
+            .load_safetensors_store(SafetensorsStore::from_bytes(Some(bytes.to_vec())))
+            .map_err(|message| NetError::Checkpoint {
+                path: label.to_path_buf(),
+                message,
+            })?;
+        finish(label, result, options)
+    }
+
+    fn load_safetensors_store(&mut self, store: SafetensorsStore) -> Result<ApplyResult, String> {
+        let mut store = store
+            .remap(remapper(true).map_err(|e| e.to_string())?)
+            .with_from_adapter(PyTorchToBurnAdapter)
+            .allow_partial(true)
+            .validate(false);
+        self.load_from(&mut store).map_err(|e| e.to_string())
     }
 
     /// Saves the weights as safetensors with PyTorch (D²HC) key names, f32.

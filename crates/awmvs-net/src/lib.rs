@@ -19,6 +19,7 @@ pub mod layers;
 pub mod loss;
 pub mod model;
 pub mod offset_head;
+pub mod plane_sweep;
 pub mod predict;
 pub mod train;
 pub mod warp;

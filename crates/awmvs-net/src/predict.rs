@@ -8,6 +8,7 @@
 //! and colour-mapped previews `previews/depth_%08d.png`, `previews/confidence_%08d.png`.
 
 use crate::data::{Sample, collate};
+use crate::plane_sweep::{PlaneSweepConfig, plane_sweep};
 use crate::{AwmvsNet, NetError};
 use awmvs_core::colormap::{colorize_depth, colorize_unit};
 use awmvs_core::{Camera, DepthHypotheses, DepthMap, DepthRange, DepthSampling, Grid, RgbImage};
@@ -16,11 +17,24 @@ use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// How depth is estimated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DepthMethod {
+    /// The network (streaming inference).
+    #[default]
+    Network,
+    /// Classical plane sweep with ZNCC over the same planes ([`crate::plane_sweep`]): no weights.
+    PlaneSweep,
+}
+
 /// Options of `awmvs predict`. Defaults are the paper's test settings (§4.2: N = 512, 7 views,
 /// DTU at 800x600).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PredictConfig {
+    /// `network` (default) or the `plane_sweep` baseline.
+    pub method: DepthMethod,
     /// Views per sample, the reference included (sources are the best of pair.txt).
     pub views: usize,
     /// Depth hypotheses per reference view.
@@ -37,11 +51,14 @@ pub struct PredictConfig {
     /// Factor on the interval of 2-value cam lines (D²HC evaluates DTU with 0.4 of 2.5 mm at
     /// N = 512, so that the range is 425–936 mm; 4-value lines carry their own maximum).
     pub interval_scale: f64,
+    /// Settings of the `plane_sweep` method.
+    pub plane_sweep: PlaneSweepConfig,
 }
 
 impl Default for PredictConfig {
     fn default() -> Self {
         Self {
+            method: DepthMethod::Network,
             views: 7,
             depth_num: 512,
             depth_sampling: DepthSampling::Uniform,
@@ -49,6 +66,7 @@ impl Default for PredictConfig {
             max_height: 600,
             default_depth_num: awmvs_io::DEFAULT_DEPTH_NUM,
             interval_scale: 1.0,
+            plane_sweep: PlaneSweepConfig::default(),
         }
     }
 }
@@ -79,6 +97,7 @@ impl PredictConfig {
                 self.interval_scale
             )));
         }
+        self.plane_sweep.validate().map_err(NetError::Config)?;
         Ok(())
     }
 
@@ -177,17 +196,27 @@ fn io_err(e: IoError) -> NetError {
     NetError::Invalid(e.to_string())
 }
 
-/// Predicts the depth map of view index `i` of `scene` (sources from its pair entry).
+/// The inputs of one reference view, ready for either depth method.
+#[derive(Debug, Clone)]
+pub struct PreparedView {
+    /// View id (as in the scene's file names).
+    pub id: usize,
+    /// Reference first, at the input size; GT is empty (zeros).
+    pub sample: Sample,
+    /// Source view ids used, best first, with their pair scores.
+    pub sources: Vec<(usize, f64)>,
+}
+
+/// Reads and prepares view index `i` of `scene`: sources from its pair entry, images fitted to
+/// the input size, hypotheses from its depth range.
 ///
 /// Sources whose images differ in size from the reference are resized to the reference's
 /// input size with their own K adjusted, so scenes with mixed sizes work view by view.
-pub fn predict_view(
-    net: &AwmvsNet,
+pub fn prepare_input(
     scene: &Scene,
     i: usize,
     cfg: &PredictConfig,
-    device: &Device,
-) -> Result<ViewPrediction, NetError> {
+) -> Result<PreparedView, NetError> {
     let view = &scene.files.views[i];
     let entry = scene
         .pairs
@@ -219,7 +248,7 @@ pub fn predict_view(
         .map_err(|e| view_error(scene, i, e.to_string()))?;
 
     let (image, camera) = prepare_view(&ref_image, &cam.camera, &geometry)?;
-    let mut images = vec![image.clone()];
+    let mut images = vec![image];
     let mut cameras = vec![camera];
     for &(id, _) in &sources {
         let j = scene
@@ -238,13 +267,30 @@ pub fn predict_view(
         cameras.push(cam);
     }
     let (w, h) = geometry.input;
-    let sample = Sample {
-        images,
-        cameras,
-        hypotheses: hypotheses.clone(),
-        gt: DepthMap::filled(w, h, 0.0),
-    };
-    let (batch, _) = collate(&[sample], device).map_err(|e| NetError::Invalid(e.to_string()))?;
+    Ok(PreparedView {
+        id: view.id,
+        sample: Sample {
+            images,
+            cameras,
+            hypotheses,
+            gt: DepthMap::filled(w, h, 0.0),
+        },
+        sources,
+    })
+}
+
+/// Predicts the depth map of view index `i` of `scene` with the network.
+pub fn predict_view(
+    net: &AwmvsNet,
+    scene: &Scene,
+    i: usize,
+    cfg: &PredictConfig,
+    device: &Device,
+) -> Result<ViewPrediction, NetError> {
+    let prepared = prepare_input(scene, i, cfg)?;
+    let (w, h) = prepared.sample.gt.dims();
+    let (batch, _) = collate(std::slice::from_ref(&prepared.sample), device)
+        .map_err(|e| NetError::Invalid(e.to_string()))?;
     let out = net.infer_streaming(&batch)?;
     let to_grid = |t: burn::tensor::Tensor<3>| -> Result<Grid<f32>, NetError> {
         let v = t
@@ -253,14 +299,59 @@ pub fn predict_view(
             .map_err(|e| NetError::Readback(format!("{e:?}")))?;
         Grid::from_vec(w, h, v).ok_or_else(|| NetError::Invalid("output size mismatch".into()))
     };
+    let PreparedView {
+        id,
+        sample,
+        sources,
+    } = prepared;
     Ok(ViewPrediction {
-        id: view.id,
+        id,
         depth: to_grid(out.depth)?,
         confidence: to_grid(out.confidence)?,
         expectation: to_grid(out.expectation)?,
-        image,
+        image: sample
+            .images
+            .into_iter()
+            .next()
+            .ok_or_else(|| NetError::Invalid("no reference image".into()))?,
         camera: batch.cameras[0][0],
-        hypotheses,
+        hypotheses: sample.hypotheses,
+        sources,
+    })
+}
+
+/// The plane-sweep baseline's depth map of view index `i` (`cfg.plane_sweep` settings); the
+/// confidence is the matching score (mean ZNCC at the chosen plane), the expectation the depth.
+pub fn plane_sweep_view(
+    scene: &Scene,
+    i: usize,
+    cfg: &PredictConfig,
+) -> Result<ViewPrediction, NetError> {
+    let prepared = prepare_input(scene, i, cfg)?;
+    let PreparedView {
+        id,
+        sample,
+        sources,
+    } = prepared;
+    let out = plane_sweep(
+        &sample.images,
+        &sample.cameras,
+        &sample.hypotheses,
+        &cfg.plane_sweep,
+    )
+    .map_err(|e| view_error(scene, i, e))?;
+    Ok(ViewPrediction {
+        id,
+        expectation: out.depth.clone(),
+        depth: out.depth,
+        confidence: out.score,
+        camera: sample.cameras[0],
+        image: sample
+            .images
+            .into_iter()
+            .next()
+            .ok_or_else(|| NetError::Invalid("no reference image".into()))?,
+        hypotheses: sample.hypotheses,
         sources,
     })
 }

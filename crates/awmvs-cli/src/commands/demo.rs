@@ -1,32 +1,70 @@
 //! `awmvs demo`: the whole pipeline on a built-in synthetic scene, everything under one folder.
 //!
-//! Today: synthesize, validate as `awmvs info` does, write GT depth previews. Prediction, fusion
-//! and evaluation join as their stages land.
+//! Synthesize a scene with exact ground truth, reconstruct it with the built-in weights (predict
+//! + fuse, as `awmvs reconstruct` does), run the classical plane-sweep baseline through the same
+//! fusion, and score both against the ground truth (`awmvs eval depth` and `eval points`).
+//! Thresholds of the point metrics are in units of the scene's mean depth interval, because a
+//! synthetic scene has no millimetres.
 
 use crate::commands::info;
+use crate::commands::predict::{PredictFile, predict_scene};
+use crate::commands::reconstruct::fuse_folder;
 use anyhow::{Context, Result};
 use awmvs_core::colormap::colorize_depth;
+use awmvs_eval::{DepthEvalConfig, DepthReport, PointEvalConfig, PointReport};
+use awmvs_net::DeviceKind;
+use awmvs_net::predict::DepthMethod;
 use awmvs_synth::SynthConfig;
-use std::path::PathBuf;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
 
-/// Synthesize a scene, check it, write pictures and print a summary.
+/// Synthesize a scene, reconstruct it with the built-in weights and with the plane-sweep
+/// baseline, score both against the ground truth, write pictures and print a summary.
+///
+/// Writes OUT/scene (the synthetic scene, MVSNet layout, GT depth and GT cloud), OUT/network and
+/// OUT/plane_sweep (depth/confidence maps, previews, masks, points.ply, eval JSON and
+/// histograms), OUT/previews (GT depth pictures) and OUT/summary.txt.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Folder for everything the demo writes (created; existing files are replaced).
     #[arg(long, default_value = "awmvs-demo")]
     pub out: PathBuf,
     /// Number of views of the synthetic scene.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 7)]
     pub views: usize,
-    /// Image width in pixels.
-    #[arg(long, default_value_t = 320)]
+    /// Image width in pixels (the built-in weights were trained on 160x128 scenes).
+    #[arg(long, default_value_t = 160)]
     pub width: usize,
     /// Image height in pixels.
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = 128)]
     pub height: usize,
-    /// Seed of the synthetic scene.
+    /// Seed of the synthetic scene (the built-in weights never saw seed 7's scene).
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// Depth hypotheses per view.
+    #[arg(long, default_value_t = 48)]
+    pub depth_num: usize,
+    /// Views per network sample, the reference included.
+    #[arg(long, default_value_t = 3)]
+    pub views_per_sample: usize,
+    /// Network weights instead of the built-in ones.
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Skip the plane-sweep baseline.
+    #[arg(long)]
+    pub no_baseline: bool,
+    /// Compute device: cpu, wgpu or cuda.
+    #[arg(long, default_value = "cpu")]
+    pub device: DeviceKind,
+}
+
+/// Depth and cloud metrics of one method on the demo scene.
+struct Scores {
+    name: &'static str,
+    depth: DepthReport,
+    /// The fused cloud's metrics and size, or why fusion left nothing.
+    cloud: Result<(PointReport, usize), String>,
+    dir: PathBuf,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -39,31 +77,205 @@ pub fn run(args: Args) -> Result<()> {
     };
     cfg.validate()?;
     let scene_dir = args.out.join("scene");
-    let scene = super::synth::write_one(&cfg, &scene_dir)?;
-
+    let synth = super::synth::write_one(&cfg, &scene_dir)?;
     let summary = info::inspect(&scene_dir, &info::LayoutArgs::default())
         .context("the synthetic scene failed validation")?;
-
     let previews = args.out.join("previews");
-    for (view, (depth, range)) in scene.depths.iter().zip(&scene.depth_ranges).enumerate() {
+    for (view, (depth, range)) in synth.depths.iter().zip(&synth.depth_ranges).enumerate() {
         let picture = colorize_depth(depth, Some((range.min() as f32, range.max() as f32)));
         let path = previews.join(format!("gt_depth_{view:08}.png"));
         awmvs_io::image::write_png_rgb8(&path, &picture)?;
     }
+    let scene = info::load(&scene_dir, &info::LayoutArgs::default())?;
 
-    println!("awmvs demo: {}", args.out.display());
-    println!("{summary}");
-    println!(
-        "ground-truth cloud: {} points ({})",
-        scene.gt_points.len(),
-        scene_dir.join("gt_points.ply").display()
+    let mut file = PredictFile::default();
+    file.predict.views = args.views_per_sample;
+    file.predict.depth_num = args.depth_num;
+    file.predict.validate()?;
+    file.weights = match &args.weights {
+        Some(w) => w.display().to_string(),
+        None => crate::weights::BUILTIN.into(),
+    };
+    // Thresholds in units of the mean depth interval of the scene's cam files (the range over
+    // `cfg.depth_num` planes), the unit `eval depth` counts intervals in.
+    let unit = synth
+        .depth_ranges
+        .iter()
+        .map(|r| (r.max() - r.min()) / (cfg.depth_num.max(2) - 1) as f64)
+        .sum::<f64>()
+        / synth.depth_ranges.len().max(1) as f64;
+    let point_cfg = PointEvalConfig {
+        downsample: 0.25 * unit,
+        max_dist: 20.0 * unit,
+        tau: vec![unit, 2.0 * unit, 5.0 * unit],
+        ..PointEvalConfig::default()
+    };
+    point_cfg.validate()?;
+    let depth_cfg = DepthEvalConfig {
+        abs_thresholds: vec![unit, 2.0 * unit, 4.0 * unit],
+        depth_num: args.depth_num,
+        ..DepthEvalConfig::default()
+    };
+    depth_cfg.validate()?;
+    let gt_cloud = awmvs_io::read_ply(&scene_dir.join("gt_points.ply"))?;
+
+    let mut methods = vec![("network", DepthMethod::Network)];
+    if !args.no_baseline {
+        methods.push(("plane_sweep", DepthMethod::PlaneSweep));
+    }
+    let mut scores = Vec::new();
+    for (name, method) in methods {
+        let dir = args.out.join(name);
+        let mut f = file.clone();
+        f.predict.method = method;
+        if method == DepthMethod::PlaneSweep {
+            f.weights = "none".into();
+        }
+        tracing::info!("{name}: predicting {} views", scene.files.views.len());
+        predict_scene(&scene, &f, &dir, args.device, None)?;
+        let depth = awmvs_eval::eval_depth(&dir, &scene, &depth_cfg)
+            .with_context(|| format!("evaluating the depth maps of {}", dir.display()))?;
+        write_json(&dir.join("eval_depth.json"), &serde_json::to_value(&depth)?)?;
+        // A method whose maps do not survive the filters still gets its depth numbers.
+        let cloud = match fuse_folder(&dir, &f.fusion) {
+            Ok(fused) => {
+                let e = awmvs_eval::eval_points(
+                    &fused.cloud.positions,
+                    &gt_cloud.positions,
+                    &point_cfg,
+                    None,
+                    None,
+                )
+                .with_context(|| format!("evaluating {}", dir.join("points.ply").display()))?;
+                write_json(&dir.join("eval_points.json"), &e.report.to_json())?;
+                Ok((e.report, fused.cloud.len()))
+            }
+            Err(err) => {
+                tracing::warn!("{name}: {err:#}");
+                Err(format!("{err:#}"))
+            }
+        };
+        scores.push(Scores {
+            name,
+            depth,
+            cloud,
+            dir,
+        });
+    }
+
+    let text = report(
+        &args,
+        &summary.to_string(),
+        (unit, cfg.depth_num),
+        &scores,
+        &synth,
     );
-    println!(
-        "pictures: {} (GT depth, Turbo colour map over each view's depth range)",
-        previews.display()
-    );
-    println!(
-        "no trained weights are shipped yet: reconstruct a scene with `awmvs reconstruct SCENE --out OUT --weights W` (see README.md)"
-    );
+    awmvs_io::write_atomic(&args.out.join("summary.txt"), |w| {
+        w.write_all(text.as_bytes())
+    })?;
+    print!("{text}");
+    if let Some(Err(e)) = scores.first().map(|m| &m.cloud) {
+        anyhow::bail!("the network's depth maps left no fused points: {e}");
+    }
     Ok(())
+}
+
+fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    awmvs_io::write_atomic(path, |w| w.write_all(text.as_bytes()))
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+fn report(
+    args: &Args,
+    scene_summary: &str,
+    (unit, synth_planes): (f64, usize),
+    scores: &[Scores],
+    synth: &awmvs_synth::SynthScene,
+) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "awmvs demo: {}", args.out.display());
+    let _ = writeln!(s, "{scene_summary}");
+    let _ = writeln!(
+        s,
+        "ground truth: {} cloud points ({}); {} planes swept per view; unit of the thresholds \
+         below: the scene's depth interval, {unit:.4} (its range over {} planes)",
+        synth.gt_points.len(),
+        args.out.join("scene/gt_points.ply").display(),
+        args.depth_num,
+        synth_planes,
+    );
+    let _ = writeln!(s);
+    let _ = writeln!(
+        s,
+        "{:<12} {:>9} {:>11} {:>9} {:>9} {:>9} {:>11} {:>11} {:>9} {:>9}",
+        "method",
+        "coverage",
+        "MAE [int]",
+        "<=1 int",
+        "<=3 int",
+        "points",
+        "accuracy",
+        "complete",
+        "overall",
+        "F@2int"
+    );
+    for m in scores {
+        let d = &m.depth.overall;
+        let share = |k: usize| {
+            d.interval_thresholds
+                .get(k)
+                .map_or("-".to_string(), |t| format!("{:.1}%", 100.0 * t.share))
+        };
+        let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.3}", v / unit));
+        let mae = d
+            .mean_abs_error_intervals
+            .map_or("-".to_string(), |v| format!("{v:.3}"));
+        let cloud = match &m.cloud {
+            Ok((p, n)) => format!(
+                "{:>9} {:>11} {:>11} {:>9} {:>9}",
+                n,
+                opt(p.accuracy),
+                opt(p.completeness),
+                opt(p.overall),
+                p.scores
+                    .get(1)
+                    .map_or("-".to_string(), |t| format!("{:.1}%", 100.0 * t.fscore))
+            ),
+            Err(_) => format!("{:>9} {:>11} {:>11} {:>9} {:>9}", 0, "-", "-", "-", "-"),
+        };
+        let _ = writeln!(
+            s,
+            "{:<12} {:>8.1}% {:>11} {:>9} {:>9} {cloud}",
+            m.name,
+            100.0 * d.coverage,
+            mae,
+            share(0),
+            share(1),
+        );
+    }
+    for m in scores {
+        if let Err(e) = &m.cloud {
+            let _ = writeln!(s, "{}: no cloud: {e}", m.name);
+        }
+    }
+    let _ = writeln!(
+        s,
+        "\naccuracy/completeness/overall: DTU protocol, mean distances in intervals; F@2int: \
+         F-score at 2 intervals. Depth maps: all GT-valid pixels, before filtering."
+    );
+    for m in scores {
+        let _ = writeln!(
+            s,
+            "{}: {} (points.ply, depth/, confidence/, previews/, masks/, eval_*.json)",
+            m.name,
+            m.dir.display()
+        );
+    }
+    let _ = writeln!(
+        s,
+        "pictures: {} (GT depth), <method>/previews (predicted depth and confidence)",
+        args.out.join("previews").display()
+    );
+    s
 }

@@ -4,14 +4,18 @@ use crate::commands::info::LayoutArgs;
 use crate::progress;
 use anyhow::{Context, Result, bail};
 use awmvs_core::DepthSampling;
-use awmvs_net::predict::{PredictConfig, predict_view, write_pairs, write_prediction};
+use awmvs_net::predict::{
+    DepthMethod, PredictConfig, plane_sweep_view, predict_view, write_pairs, write_prediction,
+};
 use awmvs_net::{AwmvsNet, DeviceKind, LoadOptions, NetConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// Predict a depth map per view: sources from pair.txt, images shrunk to fit --max-width x
 /// --max-height and centre-cropped to multiples of 4 (K adjusted), one streaming pass over the
-/// hypotheses (memory independent of --depth-num). Writes OUT/depth/%08d.pfm,
+/// hypotheses (memory independent of --depth-num). The network uses the weights built into the
+/// binary unless --weights says otherwise; `--method plane-sweep` runs the classical baseline
+/// (ZNCC plane sweep over the same planes, no weights). Writes OUT/depth/%08d.pfm,
 /// OUT/confidence/%08d.pfm, OUT/cams/ (the cameras actually used), OUT/images/, OUT/pair.txt,
 /// PNG previews in OUT/previews/ and OUT/predict.toml; `awmvs fuse OUT` turns them into a cloud.
 #[derive(Debug, clap::Args)]
@@ -24,12 +28,18 @@ pub struct Args {
     #[command(flatten)]
     pub layout: LayoutArgs,
     /// Network weights: a safetensors file written by `awmvs train`, or a D²HC-RMVSNet `.pth`
-    /// state dict (without an offset head, the depth is the mode plane).
+    /// state dict (without an offset head, the depth is the mode plane). Default: the weights
+    /// built into awmvs (trained on synthetic scenes, see weights/PROVENANCE.md).
     #[arg(long, conflicts_with = "random_init")]
     pub weights: Option<PathBuf>,
-    /// Run an untrained network (seeded random weights): for testing the pipeline only.
+    /// Run an untrained network (seeded random weights): a baseline, and for testing the
+    /// pipeline.
     #[arg(long)]
     pub random_init: bool,
+    /// Depth method: the network, or the classical plane-sweep baseline (per-pixel argmin of
+    /// 1 − ZNCC over the same planes; settings in the config's `[predict.plane_sweep]`).
+    #[arg(long, value_enum)]
+    pub method: Option<MethodName>,
     /// TOML with `[predict]` and `[net]` tables (unknown fields are an error); flags override it.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -57,6 +67,12 @@ pub struct Args {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MethodName {
+    Network,
+    PlaneSweep,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum SamplingName {
     Uniform,
     InverseDepth,
@@ -70,7 +86,8 @@ pub struct PredictFile {
     pub predict: PredictConfig,
     pub net: NetConfig,
     pub fusion: awmvs_fusion::FusionConfig,
-    /// The weights used (`random` for --random-init).
+    /// The weights used: a path, `random` (--random-init), `builtin:awmvs_synthetic` (the
+    /// default) or `none` (plane sweep).
     pub weights: String,
 }
 
@@ -105,15 +122,26 @@ impl Args {
         if let Some(v) = self.max_height {
             p.max_height = v;
         }
+        if let Some(v) = self.method {
+            p.method = match v {
+                MethodName::Network => DepthMethod::Network,
+                MethodName::PlaneSweep => DepthMethod::PlaneSweep,
+            };
+        }
         p.validate()?;
         file.net.validate()?;
-        file.weights = match (&self.weights, self.random_init) {
-            (Some(w), _) => w.display().to_string(),
-            (None, true) => "random".into(),
-            (None, false) => bail!(
-                "no weights: pass --weights FILE (from `awmvs train`, or a D²HC-RMVSNet .pth); \
-                 --random-init runs an untrained network for testing the pipeline"
-            ),
+        file.weights = match (p.method, &self.weights, self.random_init) {
+            (DepthMethod::PlaneSweep, None, false) => "none".into(),
+            (DepthMethod::PlaneSweep, _, _) => {
+                bail!("--method plane-sweep uses no network: drop --weights/--random-init")
+            }
+            (_, Some(w), _) => w.display().to_string(),
+            (_, None, true) => "random".into(),
+            // A config file may name weights; otherwise the built-in ones.
+            (_, None, false) if !file.weights.is_empty() && file.weights != "none" => {
+                file.weights.clone()
+            }
+            (_, None, false) => crate::weights::BUILTIN.into(),
         };
         Ok(file)
     }
@@ -126,12 +154,20 @@ pub fn load_net(
     device: &awmvs_net::burn::tensor::Device,
 ) -> Result<AwmvsNet> {
     let mut net = AwmvsNet::new(net_cfg.clone(), device)?;
-    if weights != "random" {
+    let opts = LoadOptions {
+        allow_missing_offset_head: !net_cfg.use_offset,
+        ..LoadOptions::default()
+    };
+    if weights == crate::weights::BUILTIN {
+        let report = net
+            .load_safetensors_bytes(crate::weights::BYTES, Path::new(weights), &opts)
+            .context("loading the built-in weights")?;
+        tracing::info!(
+            "loaded {} tensors of the built-in weights (weights/PROVENANCE.md)",
+            report.applied.len()
+        );
+    } else if weights != "random" {
         let path = Path::new(weights);
-        let opts = LoadOptions {
-            allow_missing_offset_head: !net_cfg.use_offset,
-            ..LoadOptions::default()
-        };
         let report = net
             .load_checkpoint(path, &opts)
             .with_context(|| format!("loading weights {}", path.display()))?;
@@ -164,7 +200,10 @@ pub fn predict_scene(
     only: Option<&[usize]>,
 ) -> Result<usize> {
     let device = awmvs_net::device(device_kind)?;
-    let net = load_net(&file.net, &file.weights, &device)?;
+    let net = match file.predict.method {
+        DepthMethod::Network => Some(load_net(&file.net, &file.weights, &device)?),
+        DepthMethod::PlaneSweep => None,
+    };
     let chosen: Vec<usize> = (0..scene.files.views.len())
         .filter(|&i| only.is_none_or(|ids| ids.contains(&scene.files.views[i].id)))
         .collect();
@@ -177,7 +216,11 @@ pub fn predict_scene(
     for &i in &chosen {
         let id = scene.files.views[i].id;
         pb.set_message(format!("view {id}"));
-        match predict_view(&net, scene, i, &file.predict, &device) {
+        let predicted = match &net {
+            Some(net) => predict_view(net, scene, i, &file.predict, &device),
+            None => plane_sweep_view(scene, i, &file.predict),
+        };
+        match predicted {
             Ok(p) => {
                 write_prediction(out, &p)?;
                 done.push((id, p.sources.clone()));
@@ -198,22 +241,33 @@ pub fn predict_scene(
         );
     }
     // Fusion checks each view against all its pair.txt sources (D²HC uses 10), not only the
-    // few the network saw: keep the scene's list, restricted to views that have a depth map.
-    let predicted: std::collections::HashSet<usize> = done.iter().map(|(id, _)| *id).collect();
-    let pairs: Vec<(usize, Vec<(usize, f64)>)> = done
+    // few the network saw: keep the scene's list, restricted to views that have a depth map in
+    // `out` (this run's, or an earlier run's into the same folder, e.g. with --only). pair.txt
+    // lists every view id 0..N; views without a depth map get no sources.
+    let have = |id: usize| awmvs_net::predict::prediction_paths(out, id)[0].is_file();
+    let used: std::collections::HashMap<usize, &Vec<(usize, f64)>> =
+        done.iter().map(|(id, sources)| (*id, sources)).collect();
+    let total = scene
+        .files
+        .views
         .iter()
-        .map(|(id, used)| {
-            let all = scene
-                .pairs
-                .get(*id)
-                .map(|e| e.sources.clone())
-                .unwrap_or_else(|| used.clone());
-            (
-                *id,
-                all.into_iter()
-                    .filter(|(s, _)| predicted.contains(s))
-                    .collect(),
-            )
+        .map(|v| v.id + 1)
+        .chain(scene.pairs.entries.iter().map(|e| e.ref_id + 1))
+        .max()
+        .unwrap_or(0);
+    let pairs: Vec<(usize, Vec<(usize, f64)>)> = (0..total)
+        .map(|id| {
+            let all = match (scene.pairs.get(id), used.get(&id)) {
+                (Some(e), _) => e.sources.clone(),
+                (None, Some(u)) => (*u).clone(),
+                (None, None) => Vec::new(),
+            };
+            let sources = if have(id) {
+                all.into_iter().filter(|(s, _)| have(*s)).collect()
+            } else {
+                Vec::new()
+            };
+            (id, sources)
         })
         .collect();
     write_pairs(out, &pairs)?;
