@@ -1,0 +1,522 @@
+//! COLMAP sparse model + undistorted images → an MVSNet scene folder.
+//!
+//! Output (`SCENE/`):
+//! - `images/%08d.{jpg,png}`: the image files, copied byte for byte (`.jpeg` is written `.jpg`);
+//! - `cams/%08d_cam.txt`: K, `[R|t]` and `DEPTH_MIN DEPTH_INTERVAL DEPTH_NUM DEPTH_MAX`;
+//! - `pair.txt`: the colmap2mvsnet pair score over the 3-D points two views share;
+//! - [`NAMES_FILE`]: which COLMAP image each view is;
+//! - [`CONFIG_FILE`](crate::CONFIG_FILE): the effective [`ImportConfig`].
+//!
+//! View ids follow the byte-wise order of the COLMAP image names (not COLMAP's image ids, which
+//! need be neither contiguous nor in file order). Images that observe no 3-D point in front of
+//! them get no depth range; they are skipped with a warning. Everything is written into a
+//! hidden folder beside `SCENE` and renamed at the end, so `SCENE` is either complete or absent.
+
+use crate::config::{CONFIG_FILE, DepthNum, ImportConfig};
+use crate::model::{ModelFiles, SparseModel, quaternion_to_rotation, read_model};
+use crate::ColmapError;
+use awmvs_core::view_selection::select_sources;
+use awmvs_core::{Camera, DMat3, DVec2, DVec3, DepthRange};
+use awmvs_io::layout::{mvsnet_cam_path, mvsnet_image_path, mvsnet_pair_path};
+use awmvs_io::{DepthLine, IoError, MvsCam, PairEntry, PairList, write_atomic, write_cam};
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+/// File name of the view ↔ COLMAP image map. After a `#` comment line, one line per view:
+/// `VIEW_ID COLMAP_IMAGE_ID NAME`, space-separated, where NAME is the rest of the line (it may
+/// contain spaces) and VIEW_ID is the `%08d` of `images/` and `cams/`.
+pub const NAMES_FILE: &str = "image_names.txt";
+
+/// One imported view.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImportedView {
+    /// The new id (index in name order, after skipping).
+    pub id: usize,
+    pub colmap_id: u32,
+    pub name: String,
+    /// The image file read.
+    pub source: PathBuf,
+    /// Extension written (`jpg` or `png`).
+    pub ext: &'static str,
+    /// Our convention: pixel centres at integers.
+    pub camera: Camera,
+    pub depth: DepthLine,
+    /// Distinct 3-D points the image observes (in front of it).
+    pub num_points: usize,
+}
+
+/// Everything to write, computed before any file is touched.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImportPlan {
+    pub views: Vec<ImportedView>,
+    pub pairs: PairList,
+    /// `(COLMAP id, name, why)` of images left out.
+    pub skipped: Vec<(u32, String, String)>,
+}
+
+/// The intrinsics in our convention: COLMAP puts the top-left pixel's centre at (0.5, 0.5),
+/// we put it at (0, 0), so the principal point moves by −½ px in both axes.
+fn intrinsics(model_files: &ModelFiles, model: &SparseModel, camera_id: u32) -> Result<DMat3, ColmapError> {
+    let Some(cam) = model.cameras.get(&camera_id) else {
+        return Err(ColmapError::Model {
+            path: model_files.images.clone(),
+            message: format!(
+                "an image uses camera {camera_id}, which {} does not list",
+                model_files.cameras.display()
+            ),
+        });
+    };
+    let Some(p) = cam.pinhole() else {
+        return Err(ColmapError::DistortedCamera {
+            path: model_files.cameras.clone(),
+            camera_id,
+            model: cam.model.name().to_string(),
+            params: cam.params.clone(),
+        });
+    };
+    Ok(awmvs_core::camera::mat3_from_rows([
+        [p.fx, 0.0, p.cx - 0.5],
+        [0.0, p.fy, p.cy - 0.5],
+        [0.0, 0.0, 1.0],
+    ]))
+}
+
+/// The percentile range of sorted depths, widened by the margin (see [`ImportConfig`]).
+pub fn depth_range_of(sorted_z: &[f64], cfg: &ImportConfig) -> Option<(f64, f64)> {
+    let n = sorted_z.len();
+    if n == 0 {
+        return None;
+    }
+    let at = |pct: f64| sorted_z[((n as f64 * pct / 100.0) as usize).min(n - 1)];
+    let (lo, hi) = (at(cfg.depth_percentiles_pct[0]), at(cfg.depth_percentiles_pct[1]));
+    let span = hi - lo;
+    Some((
+        (lo - cfg.depth_margin * span).max(0.5 * lo),
+        hi + cfg.depth_margin * span,
+    ))
+}
+
+/// colmap2mvsnet's inverse-depth plane count (see [`DepthNum::Auto`]), rounded up and capped.
+pub fn auto_depth_num(camera: &Camera, range: DepthRange, cap: usize) -> usize {
+    let k = camera.k_rows();
+    let (cx, cy) = (k[0][2], k[1][2]);
+    let (dmin, dmax) = (range.min(), range.max());
+    let p1 = camera.back_project_camera(DVec2::new(cx, cy), dmin);
+    let p2 = camera.back_project_camera(DVec2::new(cx + 1.0, cy), dmin);
+    let step = (p2 - p1).length();
+    let n = (1.0 / dmin - 1.0 / dmax) / (1.0 / dmin - 1.0 / (dmin + step));
+    if n.is_finite() {
+        (n.ceil() as usize).clamp(2, cap.max(2))
+    } else {
+        cap.max(2)
+    }
+}
+
+fn output_ext(path: &Path) -> Result<&'static str, ColmapError> {
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    match ext.as_str() {
+        "jpg" | "jpeg" => Ok("jpg"),
+        "png" => Ok("png"),
+        _ => Err(ColmapError::UnsupportedImage {
+            path: path.to_path_buf(),
+            ext: if ext.is_empty() {
+                "(none)".into()
+            } else {
+                format!(".{ext}")
+            },
+        }),
+    }
+}
+
+/// Computes the scene from a model: cameras, depth lines, pairs, and checks the image files
+/// (present, a copyable type, the size of their camera).
+pub fn plan_import(
+    model: &SparseModel,
+    model_files: &ModelFiles,
+    images_dir: &Path,
+    cfg: &ImportConfig,
+) -> Result<ImportPlan, ColmapError> {
+    cfg.validate()?;
+    let mut by_name: BTreeMap<&str, u32> = BTreeMap::new();
+    for (id, image) in &model.images {
+        if let Some(other) = by_name.insert(image.name.as_str(), *id) {
+            return Err(ColmapError::Model {
+                path: model_files.images.clone(),
+                message: format!(
+                    "images {other} and {id} have the same name '{}'",
+                    image.name
+                ),
+            });
+        }
+    }
+    // Dense point indices for view selection.
+    let mut point_ids: Vec<u64> = model.points.keys().copied().collect();
+    point_ids.sort_unstable();
+    let index: HashMap<u64, u32> = point_ids
+        .iter()
+        .enumerate()
+        .map(|(i, &id)| (id, i as u32))
+        .collect();
+    let positions: Vec<DVec3> = point_ids
+        .iter()
+        .map(|id| model.points[id].position())
+        .collect();
+
+    struct Kept {
+        colmap_id: u32,
+        camera: Camera,
+        range: DepthRange,
+        visible: Vec<u32>,
+    }
+    let mut kept: Vec<Kept> = Vec::new();
+    let mut skipped = Vec::new();
+    let (mut dangling, mut behind) = (0usize, 0usize);
+    for (&name, &colmap_id) in &by_name {
+        let image = &model.images[&colmap_id];
+        let k = intrinsics(model_files, model, image.camera_id)?;
+        let bad_camera = |source| ColmapError::BadCamera {
+            path: model_files.images.clone(),
+            image_id: colmap_id,
+            name: name.to_string(),
+            source,
+        };
+        let r = quaternion_to_rotation(image.qvec).ok_or_else(|| {
+            bad_camera(awmvs_core::GeometryError::NotARotation {
+                orthogonality_error: f64::NAN,
+                det: 0.0,
+            })
+        })?;
+        // Camera::new checks that R is a proper rotation and K invertible.
+        let camera = Camera::new(k, r, DVec3::from_array(image.tvec)).map_err(bad_camera)?;
+        let mut visible: Vec<u32> = image
+            .point3d_ids
+            .iter()
+            .filter_map(|id| {
+                let i = index.get(id).copied();
+                dangling += usize::from(i.is_none());
+                i
+            })
+            .collect();
+        visible.sort_unstable();
+        visible.dedup();
+        let mut z: Vec<f64> = Vec::with_capacity(visible.len());
+        visible.retain(|&i| {
+            let zi = camera.world_to_camera(positions[i as usize]).z;
+            let front = zi > 0.0;
+            if front {
+                z.push(zi);
+            } else {
+                behind += 1;
+            }
+            front
+        });
+        z.sort_by(f64::total_cmp);
+        let range = depth_range_of(&z, cfg).map(|(lo, hi)| DepthRange::new(lo, hi));
+        match range {
+            Some(Ok(range)) => kept.push(Kept {
+                colmap_id,
+                camera,
+                range,
+                visible,
+            }),
+            other => {
+                let why = match other {
+                    None => "it observes no 3-D point in front of it".to_string(),
+                    _ => format!(
+                        "its {} 3-D point{} give an empty depth range",
+                        z.len(),
+                        if z.len() == 1 { "" } else { "s" }
+                    ),
+                };
+                tracing::warn!("skipping COLMAP image {colmap_id} ('{name}'): {why}");
+                skipped.push((colmap_id, name.to_string(), why));
+            }
+        }
+    }
+    if dangling > 0 {
+        tracing::warn!(
+            "{}: {dangling} observations name 3-D points that {} does not list; ignored",
+            model_files.images.display(),
+            model_files.points3d.display()
+        );
+    }
+    if behind > 0 {
+        tracing::warn!("{behind} observations of 3-D points behind their camera; ignored");
+    }
+    if kept.is_empty() {
+        return Err(ColmapError::NothingToImport {
+            path: model_files.images.clone(),
+            message: format!(
+                "none of the {} images observes a 3-D point in front of it: nothing to import",
+                model.images.len()
+            ),
+        });
+    }
+
+    let mut views = Vec::with_capacity(kept.len());
+    for (id, v) in kept.iter().enumerate() {
+        let image = &model.images[&v.colmap_id];
+        let source = images_dir.join(&image.name);
+        if !source.is_file() {
+            return Err(ColmapError::MissingImage {
+                path: source,
+                image_id: v.colmap_id,
+                name: image.name.clone(),
+            });
+        }
+        let ext = output_ext(&source)?;
+        let (w, h) = awmvs_io::image_dims(&source)?;
+        let cam = &model.cameras[&image.camera_id];
+        if (w as u64, h as u64) != (cam.width, cam.height) {
+            return Err(ColmapError::ImageSize {
+                path: source,
+                camera_id: image.camera_id,
+                width: cam.width,
+                height: cam.height,
+                actual_w: w,
+                actual_h: h,
+            });
+        }
+        let num = match cfg.depth_num {
+            DepthNum::Fixed(n) => n,
+            DepthNum::Auto => auto_depth_num(&v.camera, v.range, cfg.max_auto_depth_num),
+        };
+        let (min, max) = (v.range.min(), v.range.max());
+        views.push(ImportedView {
+            id,
+            colmap_id: v.colmap_id,
+            name: image.name.clone(),
+            source,
+            ext,
+            camera: v.camera,
+            depth: DepthLine::Full {
+                min,
+                interval: (max - min) / (num - 1) as f64 / cfg.interval_scale,
+                num,
+                max,
+            },
+            num_points: v.visible.len(),
+        });
+    }
+
+    let centers: Vec<DVec3> = kept.iter().map(|v| v.camera.center()).collect();
+    let visible: Vec<Vec<u32>> = kept.iter().map(|v| v.visible.clone()).collect();
+    let sources = select_sources(&centers, &visible, &positions, &cfg.view_selection);
+    for (v, s) in views.iter().zip(&sources) {
+        if s.is_empty() {
+            tracing::warn!(
+                "view {} ('{}') shares no 3-D point with another view: it has no source views",
+                v.id,
+                v.name
+            );
+        }
+    }
+    let pairs = PairList {
+        entries: sources
+            .into_iter()
+            .enumerate()
+            .map(|(ref_id, sources)| PairEntry { ref_id, sources })
+            .collect(),
+    };
+    Ok(ImportPlan {
+        views,
+        pairs,
+        skipped,
+    })
+}
+
+/// The text of [`NAMES_FILE`].
+pub fn format_names(views: &[ImportedView]) -> String {
+    let mut s = String::from(
+        "# VIEW_ID COLMAP_IMAGE_ID NAME (awmvs import-colmap; NAME is the rest of the line)\n",
+    );
+    for v in views {
+        s.push_str(&format!("{} {} {}\n", v.id, v.colmap_id, v.name));
+    }
+    s
+}
+
+/// What [`import_colmap`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImportSummary {
+    pub model_files: ModelFiles,
+    pub plan: ImportPlan,
+    pub out: PathBuf,
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> ColmapError + '_ {
+    move |e| ColmapError::Io(IoError::io(path, e))
+}
+
+fn is_nonempty_dir_or_file(path: &Path) -> bool {
+    match std::fs::read_dir(path) {
+        Ok(mut entries) => entries.next().is_some(),
+        Err(_) => path.exists(),
+    }
+}
+
+/// A hidden sibling of `out`: `.NAME.TAG-PID`.
+fn sibling(out: &Path, tag: &str) -> Result<PathBuf, ColmapError> {
+    let name = out.file_name().ok_or_else(|| ColmapError::InvalidConfig {
+        field: "out",
+        why: format!("{}: expected a folder path ending in a name", out.display()),
+    })?;
+    let parent = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let mut n = std::ffi::OsString::from(".");
+    n.push(name);
+    n.push(format!(".{tag}-{}", std::process::id()));
+    Ok(parent.join(n))
+}
+
+fn write_files(plan: &ImportPlan, dir: &Path, config_text: &str) -> Result<(), ColmapError> {
+    for v in &plan.views {
+        let dst = mvsnet_image_path(dir, v.id, v.ext);
+        if let Some(parent) = dst.parent() {
+            std::fs::create_dir_all(parent).map_err(io(parent))?;
+        }
+        std::fs::copy(&v.source, &dst).map_err(io(&v.source))?;
+        std::fs::File::open(&dst)
+            .and_then(|f| f.sync_all())
+            .map_err(io(&dst))?;
+        write_cam(
+            &mvsnet_cam_path(dir, v.id),
+            &MvsCam {
+                camera: v.camera,
+                depth: v.depth,
+            },
+        )?;
+    }
+    awmvs_io::write_pair(&mvsnet_pair_path(dir), &plan.pairs)?;
+    let names = format_names(&plan.views);
+    write_atomic(&dir.join(NAMES_FILE), |w| w.write_all(names.as_bytes()))?;
+    write_atomic(&dir.join(CONFIG_FILE), |w| w.write_all(config_text.as_bytes()))?;
+    Ok(())
+}
+
+/// Writes `plan` as the scene folder `out`, atomically: into a hidden sibling first, renamed at
+/// the end. An existing non-empty `out` is replaced only with `overwrite`.
+pub fn write_scene(
+    plan: &ImportPlan,
+    out: &Path,
+    config_text: &str,
+    overwrite: bool,
+) -> Result<(), ColmapError> {
+    if !overwrite && is_nonempty_dir_or_file(out) {
+        return Err(ColmapError::OutputExists {
+            path: out.to_path_buf(),
+        });
+    }
+    let tmp = sibling(out, "import")?;
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    if let Err(e) = write_files(plan, &tmp, config_text) {
+        // Best effort: the partial folder is garbage; the original error matters more.
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e);
+    }
+    let old = if out.exists() {
+        if is_nonempty_dir_or_file(out) {
+            let old = sibling(out, "replaced")?;
+            std::fs::rename(out, &old).map_err(io(out))?;
+            Some(old)
+        } else {
+            std::fs::remove_dir(out).map_err(io(out))?;
+            None
+        }
+    } else {
+        None
+    };
+    std::fs::rename(&tmp, out).map_err(io(out))?;
+    if let Some(old) = old {
+        std::fs::remove_dir_all(&old).map_err(io(&old))?;
+    }
+    Ok(())
+}
+
+/// Reads the model in `sparse_dir`, checks the images in `images_dir` and writes the scene
+/// `out` (see the module docs), with `out/import.toml` holding `cfg`.
+pub fn import_colmap(
+    sparse_dir: &Path,
+    images_dir: &Path,
+    out: &Path,
+    cfg: &ImportConfig,
+    overwrite: bool,
+) -> Result<ImportSummary, ColmapError> {
+    cfg.validate()?;
+    if !overwrite && is_nonempty_dir_or_file(out) {
+        return Err(ColmapError::OutputExists {
+            path: out.to_path_buf(),
+        });
+    }
+    if !images_dir.is_dir() {
+        return Err(ColmapError::Io(IoError::invalid(
+            images_dir,
+            "expected the folder of (undistorted) images, found no folder",
+        )));
+    }
+    let (model, model_files) = read_model(sparse_dir, cfg.format)?;
+    let plan = plan_import(&model, &model_files, images_dir, cfg)?;
+    let one_line = |p: &Path| p.display().to_string().replace(['\n', '\r'], " ");
+    let config_text = format!(
+        "# awmvs import-colmap: the effective config.\n# model: {} ({})\n# images: {}\n{}",
+        one_line(sparse_dir),
+        if model_files.binary { "bin" } else { "txt" },
+        one_line(images_dir),
+        cfg.to_toml()?
+    );
+    write_scene(&plan, out, &config_text, overwrite)?;
+    Ok(ImportSummary {
+        model_files,
+        plan,
+        out: out.to_path_buf(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentile_range_follows_colmap2mvsnet_indexing_and_margin() {
+        let z: Vec<f64> = (1..=200).map(f64::from).collect();
+        let cfg = ImportConfig {
+            depth_margin: 0.0,
+            ..ImportConfig::default()
+        };
+        // n = 200: indices ⌊2⌋ and ⌊198⌋ → depths 3 and 199.
+        assert_eq!(depth_range_of(&z, &cfg), Some((3.0, 199.0)));
+        let cfg = ImportConfig::default();
+        let (lo, hi) = depth_range_of(&z, &cfg).unwrap();
+        assert!((lo - (3.0 - 0.05 * 196.0)).abs() < 1e-12, "{lo}");
+        assert!((hi - (199.0 + 0.05 * 196.0)).abs() < 1e-12, "{hi}");
+        // The minimum never falls below half the percentile minimum.
+        let (lo, _) = depth_range_of(&[1.0, 100.0], &cfg).unwrap();
+        assert_eq!(lo, 0.5);
+        assert_eq!(depth_range_of(&[], &cfg), None);
+        assert_eq!(depth_range_of(&[2.0], &cfg), Some((2.0, 2.0)));
+    }
+
+    #[test]
+    fn auto_depth_num_matches_the_formula() {
+        let k = awmvs_core::camera::mat3_from_rows([
+            [500.0, 0.0, 320.0],
+            [0.0, 500.0, 240.0],
+            [0.0, 0.0, 1.0],
+        ]);
+        let cam = Camera::new(k, DMat3::IDENTITY, DVec3::ZERO).unwrap();
+        let range = DepthRange::new(2.0, 10.0).unwrap();
+        // ‖P2 − P1‖ = dmin / fx = 0.004.
+        let n = (0.5 - 0.1) / (0.5 - 1.0 / 2.004);
+        assert_eq!(auto_depth_num(&cam, range, 100_000), n.ceil() as usize);
+        assert_eq!(n.ceil() as usize, 401);
+        assert_eq!(auto_depth_num(&cam, range, 64), 64);
+    }
+}
