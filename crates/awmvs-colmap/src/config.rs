@@ -62,9 +62,8 @@ impl<'de> Deserialize<'de> for DepthNum {
             Count(u64),
             Word(String),
         }
-        let bad = || {
-            serde::de::Error::custom("expected \"auto\" or a number of depth hypotheses >= 2")
-        };
+        let bad =
+            || serde::de::Error::custom("expected \"auto\" or a number of depth hypotheses >= 2");
         match Repr::deserialize(d)? {
             Repr::Count(n) if n >= 2 => usize::try_from(n).map(Self::Fixed).map_err(|_| bad()),
             Repr::Word(w) if w.eq_ignore_ascii_case("auto") => Ok(Self::Auto),

@@ -12,9 +12,9 @@
 //! them get no depth range; they are skipped with a warning. Everything is written into a
 //! hidden folder beside `SCENE` and renamed at the end, so `SCENE` is either complete or absent.
 
+use crate::ColmapError;
 use crate::config::{CONFIG_FILE, DepthNum, ImportConfig};
 use crate::model::{ModelFiles, SparseModel, quaternion_to_rotation, read_model};
-use crate::ColmapError;
 use awmvs_core::view_selection::select_sources;
 use awmvs_core::{Camera, DMat3, DVec2, DVec3, DepthRange};
 use awmvs_io::layout::{mvsnet_cam_path, mvsnet_image_path, mvsnet_pair_path};
@@ -56,7 +56,11 @@ pub struct ImportPlan {
 
 /// The intrinsics in our convention: COLMAP puts the top-left pixel's centre at (0.5, 0.5),
 /// we put it at (0, 0), so the principal point moves by −½ px in both axes.
-fn intrinsics(model_files: &ModelFiles, model: &SparseModel, camera_id: u32) -> Result<DMat3, ColmapError> {
+fn intrinsics(
+    model_files: &ModelFiles,
+    model: &SparseModel,
+    camera_id: u32,
+) -> Result<DMat3, ColmapError> {
     let Some(cam) = model.cameras.get(&camera_id) else {
         return Err(ColmapError::Model {
             path: model_files.images.clone(),
@@ -88,7 +92,10 @@ pub fn depth_range_of(sorted_z: &[f64], cfg: &ImportConfig) -> Option<(f64, f64)
         return None;
     }
     let at = |pct: f64| sorted_z[((n as f64 * pct / 100.0) as usize).min(n - 1)];
-    let (lo, hi) = (at(cfg.depth_percentiles_pct[0]), at(cfg.depth_percentiles_pct[1]));
+    let (lo, hi) = (
+        at(cfg.depth_percentiles_pct[0]),
+        at(cfg.depth_percentiles_pct[1]),
+    );
     let span = hi - lo;
     Some((
         (lo - cfg.depth_margin * span).max(0.5 * lo),
@@ -395,7 +402,9 @@ fn write_files(plan: &ImportPlan, dir: &Path, config_text: &str) -> Result<(), C
     awmvs_io::write_pair(&mvsnet_pair_path(dir), &plan.pairs)?;
     let names = format_names(&plan.views);
     write_atomic(&dir.join(NAMES_FILE), |w| w.write_all(names.as_bytes()))?;
-    write_atomic(&dir.join(CONFIG_FILE), |w| w.write_all(config_text.as_bytes()))?;
+    write_atomic(&dir.join(CONFIG_FILE), |w| {
+        w.write_all(config_text.as_bytes())
+    })?;
     Ok(())
 }
 
@@ -494,9 +503,11 @@ mod tests {
         // n = 200: indices ⌊2⌋ and ⌊198⌋ → depths 3 and 199.
         assert_eq!(depth_range_of(&z, &cfg), Some((3.0, 199.0)));
         let cfg = ImportConfig::default();
+        let z: Vec<f64> = (100..300).map(f64::from).collect();
         let (lo, hi) = depth_range_of(&z, &cfg).unwrap();
-        assert!((lo - (3.0 - 0.05 * 196.0)).abs() < 1e-12, "{lo}");
-        assert!((hi - (199.0 + 0.05 * 196.0)).abs() < 1e-12, "{hi}");
+        // Percentiles 102 and 298, widened by 5% of 196 each side.
+        assert!((lo - (102.0 - 0.05 * 196.0)).abs() < 1e-12, "{lo}");
+        assert!((hi - (298.0 + 0.05 * 196.0)).abs() < 1e-12, "{hi}");
         // The minimum never falls below half the percentile minimum.
         let (lo, _) = depth_range_of(&[1.0, 100.0], &cfg).unwrap();
         assert_eq!(lo, 0.5);
@@ -514,7 +525,7 @@ mod tests {
         let cam = Camera::new(k, DMat3::IDENTITY, DVec3::ZERO).unwrap();
         let range = DepthRange::new(2.0, 10.0).unwrap();
         // ‖P2 − P1‖ = dmin / fx = 0.004.
-        let n = (0.5 - 0.1) / (0.5 - 1.0 / 2.004);
+        let n: f64 = (0.5 - 0.1) / (0.5 - 1.0 / 2.004);
         assert_eq!(auto_depth_num(&cam, range, 100_000), n.ceil() as usize);
         assert_eq!(n.ceil() as usize, 401);
         assert_eq!(auto_depth_num(&cam, range, 64), 64);

@@ -57,7 +57,13 @@ pub fn parse_cameras_txt(text: &str) -> Result<BTreeMap<u32, ColmapCamera>, Pars
         let height: u64 = parse_num(t.next(), line, "HEIGHT (an integer)")?;
         let n = model.num_params();
         let params = (0..n)
-            .map(|i| parse_f64(t.next(), line, &format!("{model} parameter {} of {n}", i + 1)))
+            .map(|i| {
+                parse_f64(
+                    t.next(),
+                    line,
+                    &format!("{model} parameter {} of {n}", i + 1),
+                )
+            })
             .collect::<Result<Vec<_>, _>>()?;
         if let Some(extra) = t.next() {
             return Err(ParseError::at(
@@ -182,7 +188,12 @@ mod tests {
         }
         let mut extra = data.clone();
         extra.push(0);
-        assert!(parse_cameras_bin(&extra).unwrap_err().message.contains("1 more bytes"));
+        assert!(
+            parse_cameras_bin(&extra)
+                .unwrap_err()
+                .message
+                .contains("1 more bytes")
+        );
         let mut bad = data.clone();
         bad[12] = 99;
         let e = parse_cameras_bin(&bad).unwrap_err();

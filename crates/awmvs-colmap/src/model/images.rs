@@ -67,7 +67,10 @@ pub fn parse_images_txt(text: &str) -> Result<BTreeMap<u32, ColmapImage>, ParseE
         }
         let camera_id: u32 = parse_num(t.next(), line, "CAMERA_ID (an integer)")?;
         if name.is_empty() {
-            return Err(ParseError::at(line, "expected NAME after CAMERA_ID, found end of line"));
+            return Err(ParseError::at(
+                line,
+                "expected NAME after CAMERA_ID, found end of line",
+            ));
         }
         let Some((pline, points)) = lines.next() else {
             return Err(ParseError::at(
@@ -236,7 +239,11 @@ mod tests {
     #[test]
     fn binary_parses_and_every_truncation_is_an_error() {
         let mut data = 2u64.to_le_bytes().to_vec();
-        data.extend(record(5, "a b.jpg", &[(1.0, 2.0, u64::MAX), (3.0, 4.0, 12)]));
+        data.extend(record(
+            5,
+            "a b.jpg",
+            &[(1.0, 2.0, u64::MAX), (3.0, 4.0, 12)],
+        ));
         data.extend(record(1, "c.jpg", &[]));
         let images = parse_images_bin(&data).unwrap();
         assert_eq!(images[&5].name, "a b.jpg");

@@ -47,10 +47,20 @@ const MODELS: [(CameraModel, i32, &str, usize); 12] = [
     (CameraModel::OpencvFisheye, 5, "OPENCV_FISHEYE", 8),
     (CameraModel::FullOpencv, 6, "FULL_OPENCV", 12),
     (CameraModel::Fov, 7, "FOV", 5),
-    (CameraModel::SimpleRadialFisheye, 8, "SIMPLE_RADIAL_FISHEYE", 4),
+    (
+        CameraModel::SimpleRadialFisheye,
+        8,
+        "SIMPLE_RADIAL_FISHEYE",
+        4,
+    ),
     (CameraModel::RadialFisheye, 9, "RADIAL_FISHEYE", 5),
     (CameraModel::ThinPrismFisheye, 10, "THIN_PRISM_FISHEYE", 12),
-    (CameraModel::RadTanThinPrismFisheye, 11, "RAD_TAN_THIN_PRISM_FISHEYE", 16),
+    (
+        CameraModel::RadTanThinPrismFisheye,
+        11,
+        "RAD_TAN_THIN_PRISM_FISHEYE",
+        16,
+    ),
 ];
 
 impl CameraModel {
@@ -286,13 +296,19 @@ pub fn locate_model(dir: &Path, format: ModelFormat) -> Result<ModelFiles, Colma
 }
 
 /// Reads a whole model; every parse error names its file (and line, for text).
-pub fn read_model(dir: &Path, format: ModelFormat) -> Result<(SparseModel, ModelFiles), ColmapError> {
+pub fn read_model(
+    dir: &Path,
+    format: ModelFormat,
+) -> Result<(SparseModel, ModelFiles), ColmapError> {
     let f = locate_model(dir, format)?;
     let read = |p: &Path| std::fs::read(p).map_err(|e| IoError::io(p, e));
     let text = |p: &Path| -> Result<String, IoError> {
         String::from_utf8(read(p)?).map_err(|e| {
             let valid = e.utf8_error().valid_up_to();
-            let line = 1 + e.as_bytes()[..valid].iter().filter(|&&b| b == b'\n').count();
+            let line = 1 + e.as_bytes()[..valid]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count();
             IoError::Text {
                 path: p.to_path_buf(),
                 line,
@@ -498,12 +514,9 @@ pub(crate) fn parse_num<T: std::str::FromStr>(
             format!("expected {what}, found end of line"),
         ));
     };
-    token.parse().map_err(|_| {
-        ParseError::at(
-            line,
-            format!("expected {what}, found '{}'", shorten(token)),
-        )
-    })
+    token
+        .parse()
+        .map_err(|_| ParseError::at(line, format!("expected {what}, found '{}'", shorten(token))))
 }
 
 pub(crate) fn parse_f64(token: Option<&str>, line: usize, what: &str) -> Result<f64, ParseError> {
@@ -578,9 +591,12 @@ mod tests {
         .unwrap();
         assert_eq!((p.fx, p.fy), (100.0, 90.0));
         assert!(
-            cam(CameraModel::OpencvFisheye, vec![100.0, 90.0, 5.0, 6.0, 0.0, 0.0, 0.0, 0.0])
-                .pinhole()
-                .is_none()
+            cam(
+                CameraModel::OpencvFisheye,
+                vec![100.0, 90.0, 5.0, 6.0, 0.0, 0.0, 0.0, 0.0]
+            )
+            .pinhole()
+            .is_none()
         );
     }
 
@@ -588,7 +604,9 @@ mod tests {
     fn byte_counts_that_do_not_fit_are_errors_not_allocations() {
         let mut data = u64::MAX.to_le_bytes().to_vec();
         data.extend([0u8; 8]);
-        let e = Bytes::new(&data).count("number of cameras", 24).unwrap_err();
+        let e = Bytes::new(&data)
+            .count("number of cameras", 24)
+            .unwrap_err();
         assert!(e.message.contains("truncated or garbled"), "{e}");
         let e = Bytes::new(&[1, 2]).u32("camera id").unwrap_err();
         assert!(e.message.contains("truncated at byte 0"), "{e}");

@@ -92,7 +92,10 @@ pub fn parse_points3d_bin(data: &[u8]) -> Result<HashMap<u64, ColmapPoint3D>, Pa
         let track_len = b.count(&what("the track length"), 8)?;
         for i in 0..track_len {
             b.u32(&what(&format!("the image id of track element {}", i + 1)))?;
-            b.u32(&what(&format!("the keypoint index of track element {}", i + 1)))?;
+            b.u32(&what(&format!(
+                "the keypoint index of track element {}",
+                i + 1
+            )))?;
         }
         let p = ColmapPoint3D {
             id,
@@ -101,7 +104,9 @@ pub fn parse_points3d_bin(data: &[u8]) -> Result<HashMap<u64, ColmapPoint3D>, Pa
             error,
             track_len,
         };
-        insert(&mut out, p, |m| ParseError::new(format!("at byte {start}: {m}")))?;
+        insert(&mut out, p, |m| {
+            ParseError::new(format!("at byte {start}: {m}"))
+        })?;
     }
     if !b.is_empty() {
         return Err(ParseError::new(format!(
@@ -159,6 +164,9 @@ mod tests {
         let mut nan = data.clone();
         nan[16..24].copy_from_slice(&f64::NAN.to_le_bytes());
         let e = parse_points3d_bin(&nan).unwrap_err();
-        assert!(e.message.contains("finite number (x of 3-D point 1 of 1)"), "{e}");
+        assert!(
+            e.message.contains("finite number (x of 3-D point 1 of 1)"),
+            "{e}"
+        );
     }
 }
