@@ -27,6 +27,8 @@ struct Cli {
 enum Command {
     /// Ray-trace procedural scenes with exact ground truth, in the MVSNet layout.
     Synth(commands::synth::Args),
+    /// Import a COLMAP sparse model and its undistorted images as an MVSNet scene.
+    ImportColmap(commands::import_colmap::Args),
     /// Validate a scene folder and print a summary; non-zero exit naming every problem.
     Info(commands::info::Args),
     /// Synthesize a scene and run everything awmvs can do on it; writes under one folder.
@@ -67,6 +69,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Synth(args) => commands::synth::run(args),
         Command::Info(args) => commands::info::run(args),
+        Command::ImportColmap(args) => commands::import_colmap::run(args),
         Command::Demo(args) => commands::demo::run(args),
         Command::Eval(args) => commands::eval::run(args),
         Command::Fuse(args) => commands::fuse::run(args),

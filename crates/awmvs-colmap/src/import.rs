@@ -38,6 +38,8 @@ pub struct ImportedView {
     pub source: PathBuf,
     /// Extension written (`jpg` or `png`).
     pub ext: &'static str,
+    /// `(width, height)` of the image file (equal to its COLMAP camera's).
+    pub image_size: (usize, usize),
     /// Our convention: pixel centres at integers.
     pub camera: Camera,
     pub depth: DepthLine,
@@ -298,6 +300,7 @@ pub fn plan_import(
             name: image.name.clone(),
             source,
             ext,
+            image_size: (w, h),
             camera: v.camera,
             depth: DepthLine::Full {
                 min,

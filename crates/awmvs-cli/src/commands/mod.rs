@@ -4,6 +4,7 @@ pub mod bench;
 pub mod demo;
 pub mod eval;
 pub mod fuse;
+pub mod import_colmap;
 pub mod info;
 pub mod predict;
 pub mod reconstruct;
