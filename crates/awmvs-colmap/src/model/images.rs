@@ -81,7 +81,7 @@ pub fn parse_images_txt(text: &str) -> Result<BTreeMap<u32, ColmapImage>, ParseE
             ));
         };
         let tokens: Vec<&str> = points.split_whitespace().collect();
-        if tokens.len() % 3 != 0 {
+        if !tokens.len().is_multiple_of(3) {
             return Err(ParseError::at(
                 pline,
                 format!(

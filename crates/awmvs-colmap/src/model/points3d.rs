@@ -38,7 +38,7 @@ pub fn parse_points3d_txt(text: &str) -> Result<HashMap<u64, ColmapPoint3D>, Par
         }
         let error = parse_f64(t.next(), line, "ERROR")?;
         let track: Vec<&str> = t.collect();
-        if track.len() % 2 != 0 {
+        if !track.len().is_multiple_of(2) {
             return Err(ParseError::at(
                 line,
                 format!(

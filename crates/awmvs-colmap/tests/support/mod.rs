@@ -105,6 +105,9 @@ fn camera(cam: &Camera, v: usize) -> (u32, &'static str, i32, Vec<f64>) {
     }
 }
 
+/// (image id, qvec, tvec, camera id, name, keypoints (x, y, point id or -1)).
+type ImageRecord = (u32, [f64; 4], [f64; 3], u32, String, Vec<(f64, f64, i64)>);
+
 /// Writes the model of `scene` into `sparse` (`.txt` or `.bin`) and its images as PNG into
 /// `images` under [`image_name`]. Surface samples are `awmvs_synth::gt::visible_samples` with
 /// the config's pair stride and tolerance, i.e. exactly the points the generator's own pair.txt
@@ -132,9 +135,9 @@ pub fn write_model(
     // Tracks: (image id, keypoint index). Keypoint 0 of every image is unobserved (-1).
     let mut tracks: Vec<Vec<(u32, u32)>> = vec![Vec::new(); points.len()];
     let mut keypoints: Vec<Vec<(f64, f64, i64)>> = Vec::new();
-    for v in 0..n {
+    for (v, seen) in visible.iter().enumerate() {
         let mut kp = vec![(1.5, 2.5, -1i64)];
-        for &i in &visible[v] {
+        for &i in seen {
             let (px, _) = scene.cameras[v].project(points[i as usize]).unwrap();
             tracks[i as usize].push((colmap_id(v), kp.len() as u32));
             kp.push((px.x + 0.5, px.y + 0.5, point_id(i as usize) as i64));
@@ -146,7 +149,7 @@ pub fn write_model(
     let mut cams: Vec<_> = (0..n).map(|v| camera(&scene.cameras[v], v)).collect();
     cams.push(unused);
     let lonely_id = 7u32;
-    let mut imgs: Vec<(u32, [f64; 4], [f64; 3], u32, String, Vec<(f64, f64, i64)>)> = (0..n)
+    let mut imgs: Vec<ImageRecord> = (0..n)
         .map(|v| {
             let c = &scene.cameras[v];
             (
