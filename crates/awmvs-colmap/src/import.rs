@@ -192,11 +192,12 @@ pub fn plan_import(
             name: name.to_string(),
             source,
         };
-        let r = quaternion_to_rotation(image.qvec).ok_or_else(|| {
-            bad_camera(awmvs_core::GeometryError::NotARotation {
-                orthogonality_error: f64::NAN,
-                det: 0.0,
-            })
+        let r = quaternion_to_rotation(image.qvec).ok_or_else(|| ColmapError::Model {
+            path: model_files.images.clone(),
+            message: format!(
+                "image {colmap_id} ('{name}'): qvec {:?} is not a rotation: expected a non-zero quaternion",
+                image.qvec
+            ),
         })?;
         // Camera::new checks that R is a proper rotation and K invertible.
         let camera = Camera::new(k, r, DVec3::from_array(image.tvec)).map_err(bad_camera)?;

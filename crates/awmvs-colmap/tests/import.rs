@@ -365,6 +365,19 @@ fn truncated_and_garbled_files_are_errors_naming_file_and_place() {
         msg.contains("images.txt:4: expected a number (TZ), found '1.2.3'"),
         "{msg}"
     );
+    // A zero quaternion is not a rotation.
+    let mut tok: Vec<&str> = line4.split(' ').collect();
+    tok[1..5].copy_from_slice(&["0", "0", "0", "0"]);
+    std::fs::write(&p, original.replacen(&line4, &tok.join(" "), 1)).unwrap();
+    let msg = import(&t, "s", &ImportConfig::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains(
+            "image 1000 ('sub dir/shot ü 00.png'): qvec [0.0, 0.0, 0.0, 0.0] is not a rotation"
+        ),
+        "{msg}"
+    );
     // A file cut after an image header: the POINTS2D line is missing.
     let keep: Vec<&str> = original.lines().take(6).collect();
     std::fs::write(&p, keep.join("\n")).unwrap();
