@@ -136,25 +136,44 @@ fn synth_rejects_unknown_config_fields() {
 }
 
 #[test]
-fn demo_writes_a_scene_and_pictures() {
+fn demo_reconstructs_the_scene_onto_its_ground_truth() {
     let tmp = tempfile::tempdir().unwrap();
-    let o = awmvs(
-        &[
-            "demo", "--out", "d", "--views", "3", "--width", "64", "--height", "48",
-        ],
-        tmp.path(),
-    );
+    // The demo's own defaults (7 views, 160x128, 48 planes, built-in weights).
+    let o = awmvs(&["demo", "--out", "d"], tmp.path());
     assert!(o.status.success(), "{}", text(&o));
-    for v in 0..3 {
-        let p = tmp.path().join(format!("d/previews/gt_depth_{v:08}.png"));
+    let d = tmp.path().join("d");
+    for v in 0..7 {
+        let p = d.join(format!("previews/gt_depth_{v:08}.png"));
         let img = awmvs_io::read_rgb8(&p).unwrap();
-        assert_eq!(img.dims(), (64, 48));
+        assert_eq!(img.dims(), (160, 128));
         // Not a blank picture: the depth varies over the view.
         let first = img.data()[0];
         assert!(img.data().iter().any(|px| *px != first));
+        assert!(d.join(format!("network/previews/depth_{v:08}.png")).exists());
     }
-    assert!(tmp.path().join("d/scene/gt_points.ply").exists());
+    let summary = std::fs::read_to_string(d.join("summary.txt")).unwrap();
+    assert!(summary.contains("network") && summary.contains("plane_sweep"), "{summary}");
+    // The fused cloud lies on the GT surface: DTU accuracy and completeness (mean distances)
+    // within a few of the scene's depth intervals, against an interval of ≈0.025 and a scene
+    // ≈5 units deep.
+    let json = |name: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join(name)).unwrap()).unwrap()
+    };
+    let points = json("network/eval_points.json");
+    let depth = json("network/eval_depth.json");
+    let unit = depth["views"][0]["depth_interval"].as_f64().unwrap();
+    let acc = points["accuracy"].as_f64().unwrap() / unit;
+    let comp = points["completeness"].as_f64().unwrap() / unit;
+    assert!(acc < ACCURACY_INTERVALS, "accuracy {acc} intervals\n{summary}");
+    assert!(comp < COMPLETENESS_INTERVALS, "completeness {comp} intervals\n{summary}");
+    let cloud = awmvs_io::read_ply(&d.join("network/points.ply")).unwrap();
+    assert!(cloud.len() > 5000, "{} points\n{summary}", cloud.len());
 }
+
+/// Bounds of the demo test, set from the measured numbers in weights/PROVENANCE.md with room
+/// for run-to-run differences of the fusion (none expected: everything is seeded).
+const ACCURACY_INTERVALS: f64 = 3.0;
+const COMPLETENESS_INTERVALS: f64 = 6.0;
 
 #[test]
 fn predict_writes_depth_confidence_cams_and_previews() {
