@@ -43,6 +43,8 @@ enum Command {
     Bench(commands::bench::Args),
     /// Train the network from a TOML config (checkpoints, exact --resume, metrics, curves).
     Train(commands::train::Args),
+    /// Loss and offset ablation (paper Tables 3 and 4): train variants over seeds, evaluate, report.
+    Ablate(commands::ablate::Args),
 }
 
 fn init_logging(verbose: u8, quiet: bool) {
@@ -74,6 +76,7 @@ fn main() -> std::process::ExitCode {
         Command::Reconstruct(args) => commands::reconstruct::run(args),
         Command::Bench(args) => commands::bench::run(args),
         Command::Train(args) => commands::train::run(args),
+        Command::Ablate(args) => commands::ablate::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,5 +1,6 @@
 //! One module per subcommand; each parses its flags and calls library functions.
 
+pub mod ablate;
 pub mod bench;
 pub mod demo;
 pub mod eval;

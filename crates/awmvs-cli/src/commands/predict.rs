@@ -163,6 +163,19 @@ pub fn predict_scene(
     device_kind: DeviceKind,
     only: Option<&[usize]>,
 ) -> Result<usize> {
+    predict_scene_as(scene, file, out, device_kind, only, false)
+}
+
+/// [`predict_scene`], writing the soft-argmin expectation as the depth map when `expectation`
+/// is set (what a network trained with the L1 loss is trained to get right).
+pub fn predict_scene_as(
+    scene: &awmvs_io::Scene,
+    file: &PredictFile,
+    out: &Path,
+    device_kind: DeviceKind,
+    only: Option<&[usize]>,
+    expectation: bool,
+) -> Result<usize> {
     let device = awmvs_net::device(device_kind)?;
     let net = load_net(&file.net, &file.weights, &device)?;
     let chosen: Vec<usize> = (0..scene.files.views.len())
@@ -178,7 +191,10 @@ pub fn predict_scene(
         let id = scene.files.views[i].id;
         pb.set_message(format!("view {id}"));
         match predict_view(&net, scene, i, &file.predict, &device) {
-            Ok(p) => {
+            Ok(mut p) => {
+                if expectation {
+                    p.depth = p.expectation.clone();
+                }
                 write_prediction(out, &p)?;
                 done.push((id, p.sources.clone()));
             }

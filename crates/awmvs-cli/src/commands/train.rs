@@ -215,7 +215,7 @@ fn synthetic_source(data: &SyntheticData, synth: SynthConfig) -> Arc<dyn SceneSo
 
 /// The scenes of `cfg.data` and its validation split; synthetic configs get their effective
 /// generator table written back into `cfg`.
-fn source(cfg: &mut TrainConfig) -> Result<(Arc<dyn SceneSource>, ValSplit)> {
+pub(crate) fn source(cfg: &mut TrainConfig) -> Result<(Arc<dyn SceneSource>, ValSplit)> {
     if let DataConfig::Synthetic(data) = &cfg.data {
         let synth = synth_config(data, cfg)?;
         let source = synthetic_source(data, synth.clone());
@@ -229,7 +229,7 @@ fn source(cfg: &mut TrainConfig) -> Result<(Arc<dyn SceneSource>, ValSplit)> {
 }
 
 /// Loads (or generates) every scene, in parallel, with a progress bar.
-fn load_all(source: &Arc<dyn SceneSource>) -> Result<()> {
+pub(crate) fn load_all(source: &Arc<dyn SceneSource>) -> Result<()> {
     let n = source.len();
     let pb = progress::bar(n as u64, "scenes");
     (0..n)

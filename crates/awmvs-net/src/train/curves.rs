@@ -49,12 +49,24 @@ fn plot_err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> TrainError + '_ 
     move |e| TrainError::io(path, format!("drawing the curves: {e}"))
 }
 
-/// Draws the loss (top) and the depth error in intervals (bottom) of `history` to `path`.
-pub fn draw_curves(path: &Path, history: &[MetricsRecord]) -> Result<(), TrainError> {
+fn register() {
     REGISTER.call_once(|| {
         // A font that does not parse leaves plotters without text; the plot itself still works.
         let _ = register_font("sans-serif", FontStyle::Normal, FONT);
     });
+}
+
+/// Writes an RGB8 plot buffer of `width x height` as PNG (atomically).
+fn write_buffer(path: &Path, buf: &[u8], width: u32, height: u32) -> Result<(), TrainError> {
+    let pixels = buf.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let image = RgbImage::from_vec(width as usize, height as usize, pixels)
+        .ok_or_else(|| TrainError::io(path, "plot buffer has the wrong size"))?;
+    awmvs_io::write_png_rgb8(path, &image).map_err(|e| TrainError::io(path, e))
+}
+
+/// Draws the loss (top) and the depth error in intervals (bottom) of `history` to `path`.
+pub fn draw_curves(path: &Path, history: &[MetricsRecord]) -> Result<(), TrainError> {
+    register();
     let err = plot_err(path);
     let mut buf = vec![0u8; (WIDTH * HEIGHT * 3) as usize];
     {
@@ -166,8 +178,101 @@ pub fn draw_curves(path: &Path, history: &[MetricsRecord]) -> Result<(), TrainEr
             .map_err(&err)?;
         root.present().map_err(&err)?;
     }
-    let pixels = buf.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-    let image = RgbImage::from_vec(WIDTH as usize, HEIGHT as usize, pixels)
-        .ok_or_else(|| TrainError::io(path, "plot buffer has the wrong size"))?;
-    awmvs_io::write_png_rgb8(path, &image).map_err(|e| TrainError::io(path, e))
+    write_buffer(path, &buf, WIDTH, HEIGHT)
+}
+
+/// One bar of a [`BarPanel`]: a value (`None`: nothing to draw, e.g. an empty cloud) with a
+/// whisker of `± err` (a standard deviation over seeds; 0 draws none).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bar {
+    pub label: String,
+    pub value: Option<f64>,
+    pub err: f64,
+}
+
+/// One panel of [`draw_bars`]: horizontal bars, one per label, top to bottom in order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BarPanel {
+    pub title: String,
+    /// Unit of the value axis.
+    pub unit: String,
+    pub bars: Vec<Bar>,
+}
+
+/// Draws `panels` as a grid of `columns` horizontal bar charts with error whiskers to `path`
+/// (e.g. the ablation's metrics per variant). Horizontal bars leave room for long labels.
+pub fn draw_bars(path: &Path, panels: &[BarPanel], columns: usize) -> Result<(), TrainError> {
+    register();
+    let err = plot_err(path);
+    let columns = columns.clamp(1, panels.len().max(1));
+    let rows = panels.len().div_ceil(columns).max(1);
+    let (pw, ph) = (520u32, 60 + 40 * panels.iter().map(|p| p.bars.len()).max().unwrap_or(1) as u32 + 60);
+    let (width, height) = (pw * columns as u32, ph * rows as u32);
+    let mut buf = vec![0u8; (width * height * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (width, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(&err)?;
+        let areas = root.split_evenly((rows, columns));
+        for (panel, area) in panels.iter().zip(areas.iter()) {
+            let n = panel.bars.len().max(1);
+            let hi = panel
+                .bars
+                .iter()
+                .filter_map(|b| b.value.map(|v| v + b.err.max(0.0)))
+                .filter(|v| v.is_finite())
+                .fold(0.0f64, f64::max);
+            let hi = if hi > 0.0 { hi * 1.1 } else { 1.0 };
+            let labels: Vec<String> = panel.bars.iter().map(|b| b.label.clone()).collect();
+            let mut chart = ChartBuilder::on(area)
+                .caption(&panel.title, ("sans-serif", 18))
+                .margin(10)
+                .x_label_area_size(34)
+                .y_label_area_size(170)
+                .build_cartesian_2d(0.0..hi, (0..n).into_segmented())
+                .map_err(&err)?;
+            let label_of = |v: &SegmentValue<usize>| match v {
+                SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => {
+                    // Segment i is drawn from the top: bar 0 first.
+                    labels.get(n - 1 - (*i).min(n - 1)).cloned().unwrap_or_default()
+                }
+                SegmentValue::Last => String::new(),
+            };
+            chart
+                .configure_mesh()
+                .disable_y_mesh()
+                .x_desc(&panel.unit)
+                .y_labels(n)
+                .y_label_formatter(&label_of)
+                .label_style(("sans-serif", 13))
+                .draw()
+                .map_err(&err)?;
+            for (k, bar) in panel.bars.iter().enumerate() {
+                let Some(v) = bar.value.filter(|v| v.is_finite()) else {
+                    continue;
+                };
+                let i = n - 1 - k;
+                let colour = Palette99::pick(k).to_rgba();
+                let mut rect = Rectangle::new(
+                    [
+                        (0.0, SegmentValue::Exact(i)),
+                        (v.max(0.0), SegmentValue::Exact(i + 1)),
+                    ],
+                    colour.filled(),
+                );
+                rect.set_margin(6, 6, 0, 0);
+                chart.draw_series(std::iter::once(rect)).map_err(&err)?;
+                if bar.err > 0.0 && bar.err.is_finite() {
+                    let y = SegmentValue::CenterOf(i);
+                    chart
+                        .draw_series(std::iter::once(PathElement::new(
+                            [((v - bar.err).max(0.0), y.clone()), (v + bar.err, y)],
+                            BLACK.stroke_width(2),
+                        )))
+                        .map_err(&err)?;
+                }
+            }
+        }
+        root.present().map_err(&err)?;
+    }
+    write_buffer(path, &buf, width, height)
 }

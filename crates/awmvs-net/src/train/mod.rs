@@ -22,6 +22,7 @@ pub mod trainer;
 pub use config::{
     DataConfig, DtuData, FolderData, OptimConfig, Schedule, SyntheticData, TrainConfig,
 };
+pub use curves::{Bar, BarPanel, draw_bars};
 pub use error::TrainError;
 pub use metrics::{MetricsRecord, Split, read_metrics};
 pub use trainer::{Event, RunOutcome, TrainData, Trainer};
