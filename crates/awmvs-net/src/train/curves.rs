@@ -223,18 +223,22 @@ pub fn draw_bars(path: &Path, panels: &[BarPanel], columns: usize) -> Result<(),
                 .fold(0.0f64, f64::max);
             let hi = if hi > 0.0 { hi * 1.1 } else { 1.0 };
             let labels: Vec<String> = panel.bars.iter().map(|b| b.label.clone()).collect();
+            // The segmented range is inclusive: n − 1 gives n rows (one bar keeps two rows,
+            // since a range of one value has no extent).
+            let top = if n > 1 { n - 1 } else { 1 };
             let mut chart = ChartBuilder::on(area)
                 .caption(&panel.title, ("sans-serif", 18))
                 .margin(10)
                 .x_label_area_size(34)
                 .y_label_area_size(170)
-                .build_cartesian_2d(0.0..hi, (0..n).into_segmented())
+                .build_cartesian_2d(0.0..hi, (0..top).into_segmented())
                 .map_err(&err)?;
             let label_of = |v: &SegmentValue<usize>| match v {
-                SegmentValue::CenterOf(i) | SegmentValue::Exact(i) => {
-                    // Segment i is drawn from the top: bar 0 first.
-                    labels.get(n - 1 - (*i).min(n - 1)).cloned().unwrap_or_default()
+                // Segment i is drawn from the top: bar 0 first.
+                SegmentValue::CenterOf(i) | SegmentValue::Exact(i) if *i < n => {
+                    labels.get(n - 1 - *i).cloned().unwrap_or_default()
                 }
+                SegmentValue::CenterOf(_) | SegmentValue::Exact(_) => String::new(),
                 SegmentValue::Last => String::new(),
             };
             chart

@@ -21,6 +21,7 @@ use crate::commands::reconstruct::fuse_folder;
 use crate::commands::train as train_cmd;
 use crate::progress;
 use anyhow::{Context, Result, bail};
+use awmvs_fusion::FusionError;
 use awmvs_net::data::{SceneSource, ValSplit};
 use awmvs_net::loss::LossKind;
 use awmvs_net::train::checkpoint::{self, MODEL_FILE};
@@ -54,7 +55,10 @@ struct RunPlan {
     variant: Variant,
     seed: u64,
     dir: PathBuf,
+    /// With its effective generator table filled in (what the run's `train.toml` records).
     train: TrainConfig,
+    source: Arc<dyn SceneSource>,
+    split: ValSplit,
 }
 
 impl RunPlan {
@@ -197,16 +201,10 @@ struct Trained {
 }
 
 /// Trains `run` to its last step (fresh or resumed); `None` when Ctrl-C stopped it.
-fn train_run(
-    run: &mut RunPlan,
-    sources: &mut Sources,
-    mp: &MultiProgress,
-) -> Result<Option<Trained>> {
+fn train_run(run: &RunPlan, mp: &MultiProgress) -> Result<Option<Trained>> {
     let t0 = Instant::now();
-    let (source, split) = sources.get(&mut run.train)?;
-    run.train.validate()?;
-    mp.suspend(|| train_cmd::load_all(&source))?;
-    let data = TrainData::from_source(source, split, &run.train)?;
+    mp.suspend(|| train_cmd::load_all(&run.source))?;
+    let data = TrainData::from_source(run.source.clone(), run.split, &run.train)?;
     let resume = checkpoint::latest(&run.dir)?.is_some();
     let mut trainer = if resume {
         Trainer::resume(run.train.clone(), &run.dir, data)
@@ -291,22 +289,27 @@ fn evaluate_run(
                 .find(|t| t.threshold == k)
                 .map(|t| t.share)
         };
-        let fused = fuse_folder(&out, &eval.fusion)?;
+        // Nothing passing the filters is a result (an empty cloud), not a failure.
+        let fused = match fuse_folder(&out, &eval.fusion) {
+            Ok(f) => Some(f),
+            Err(e) => match e.downcast_ref::<FusionError>() {
+                Some(FusionError::NothingLeft(why)) => {
+                    tracing::warn!("{}: held-out scene {}: {why}", run.name(), s.index);
+                    None
+                }
+                _ => return Err(e),
+            },
+        };
+        let cloud = fused.as_ref().map(|f| &f.cloud);
         let mut metrics = Metrics {
             mae_intervals: depth.overall.mean_abs_error_intervals,
             within_1: share(1.0),
             within_3: share(3.0),
             ..Metrics::default()
         };
-        if fused.cloud.is_empty() {
-            tracing::warn!(
-                "{}: no fused points on held-out scene {} (no point metrics)",
-                run.name(),
-                s.index
-            );
-        } else {
+        if let Some(cloud) = cloud.filter(|c| !c.is_empty()) {
             let p = awmvs_eval::eval_points(
-                &fused.cloud.positions,
+                &cloud.positions,
                 &s.gt_points,
                 &eval.points,
                 None,
@@ -318,6 +321,12 @@ fn evaluate_run(
             metrics.overall = p.report.overall;
             let text = serde_json::to_string_pretty(&p.report.to_json())?;
             write_text(&out.join("points_eval.json"), &text)?;
+        } else {
+            tracing::warn!(
+                "{}: no fused points on held-out scene {} (no point metrics)",
+                run.name(),
+                s.index
+            );
         }
         write_text(
             &out.join("depth_eval.json"),
@@ -326,7 +335,7 @@ fn evaluate_run(
         results.push(SceneResult {
             scene: s.index,
             seed: s.seed,
-            fused_points: fused.cloud.len(),
+            fused_points: cloud.map_or(0, |c| c.len()),
             coverage: depth.overall.coverage,
             metrics,
         });
@@ -370,9 +379,11 @@ pub fn run(args: Args) -> Result<()> {
         .resolve_eval()
         .with_context(|| format!("in {}", args.config.display()))?;
     let mut runs = Vec::new();
+    let mut sources = Sources::default();
     for v in &cfg.variants {
         for &seed in &cfg.seeds {
-            let train = cfg.run_config(v, seed)?;
+            let mut train = cfg.run_config(v, seed)?;
+            let (source, split) = sources.get(&mut train)?;
             train
                 .validate()
                 .with_context(|| format!("the training config of variant `{}`", v.name))?;
@@ -382,6 +393,8 @@ pub fn run(args: Args) -> Result<()> {
                 seed,
                 dir,
                 train,
+                source,
+                split,
             });
         }
     }
@@ -408,9 +421,8 @@ pub fn run(args: Args) -> Result<()> {
 
     let mp = MultiProgress::new();
     let bar = mp.add(progress::bar(runs.len() as u64, "runs"));
-    let mut sources = Sources::default();
     let mut results: Vec<RunEval> = Vec::new();
-    for run in &mut runs {
+    for run in &runs {
         bar.set_message(run.name());
         if let Some(done) = finished(run, &eval) {
             mp.suspend(|| tracing::info!("{}: finished earlier, skipped", run.name()));
@@ -418,7 +430,7 @@ pub fn run(args: Args) -> Result<()> {
             bar.inc(1);
             continue;
         }
-        let Some(t) = train_run(run, &mut sources, &mp)? else {
+        let Some(t) = train_run(run, &mp)? else {
             bar.finish_and_clear();
             println!(
                 "interrupted during {}: its checkpoint is saved; run the same command again to continue",
@@ -447,7 +459,7 @@ pub fn run(args: Args) -> Result<()> {
                 result
                     .mean
                     .overall
-                    .map_or("– (empty clouds)".into(), |o| format!("{o:.4}"))
+                    .map_or("– (no fused point within the outlier cut)".into(), |o| format!("{o:.4}"))
             )
         });
         results.push(result);
