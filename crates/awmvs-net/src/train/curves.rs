@@ -206,7 +206,10 @@ pub fn draw_bars(path: &Path, panels: &[BarPanel], columns: usize) -> Result<(),
     let err = plot_err(path);
     let columns = columns.clamp(1, panels.len().max(1));
     let rows = panels.len().div_ceil(columns).max(1);
-    let (pw, ph) = (520u32, 60 + 40 * panels.iter().map(|p| p.bars.len()).max().unwrap_or(1) as u32 + 60);
+    let (pw, ph) = (
+        520u32,
+        60 + 40 * panels.iter().map(|p| p.bars.len()).max().unwrap_or(1) as u32 + 60,
+    );
     let (width, height) = (pw * columns as u32, ph * rows as u32);
     let mut buf = vec![0u8; (width * height * 3) as usize];
     {

@@ -130,7 +130,7 @@ pub struct EvalSection {
     /// Number of held-out scenes (default 2); metrics are their mean.
     pub num_scenes: usize,
     /// `awmvs synth` fields of the held-out scenes (default: the generator's, with `width` x
-    /// `height` = the training crop, `num_views` 5, `depth_num` = `predict.depth_num` so that
+    /// `height` = the training crop, `num_views` = `predict.views` + 2 (at least 5), `depth_num` = `predict.depth_num` so that
     /// an "interval" is one hypothesis spacing). No `seed` (see `seed`).
     pub synth: toml::Table,
     /// `awmvs predict` settings (default: `views` = `train.sample.views`, `depth_num` =
@@ -299,11 +299,20 @@ impl AblateConfig {
         let mut base = table_of(&self.train, "[train]")?;
         let mut switches = toml::Table::new();
         let mut loss = toml::Table::new();
-        loss.insert("kind".into(), toml::Value::String(variant.loss.name().into()));
-        loss.insert("use_offset".into(), toml::Value::Boolean(variant.use_offset));
+        loss.insert(
+            "kind".into(),
+            toml::Value::String(variant.loss.name().into()),
+        );
+        loss.insert(
+            "use_offset".into(),
+            toml::Value::Boolean(variant.use_offset),
+        );
         switches.insert("loss".into(), toml::Value::Table(loss));
         let mut net = toml::Table::new();
-        net.insert("use_offset".into(), toml::Value::Boolean(variant.use_offset));
+        net.insert(
+            "use_offset".into(),
+            toml::Value::Boolean(variant.use_offset),
+        );
         switches.insert("net".into(), toml::Value::Table(net));
         merge(&mut base, &switches);
         merge(&mut base, &variant.train);
@@ -337,7 +346,7 @@ impl AblateConfig {
         synth_base.remove("seed");
         synth_base.insert("width".into(), int(t.sample.crop_width));
         synth_base.insert("height".into(), int(t.sample.crop_height));
-        synth_base.insert("num_views".into(), int(5));
+        synth_base.insert("num_views".into(), int((partial.views + 2).max(5)));
         synth_base.insert("depth_num".into(), int(partial.depth_num));
         merge(&mut synth_base, &e.synth);
         let synth: SynthConfig = toml::Value::Table(synth_base)
@@ -474,7 +483,13 @@ mod tests {
         let names: Vec<_> = cfg.variants.iter().map(|v| v.name.as_str()).collect();
         assert_eq!(
             names,
-            ["l1", "ce", "ce_offset", "wasserstein", "adaptive_wasserstein"]
+            [
+                "l1",
+                "ce",
+                "ce_offset",
+                "wasserstein",
+                "adaptive_wasserstein"
+            ]
         );
         let offsets: Vec<_> = cfg.variants.iter().map(|v| v.use_offset).collect();
         assert_eq!(offsets, [false, false, true, false, true]);
@@ -519,7 +534,9 @@ train = { optim = { lr = 0.0005 } }
         let e = cfg.validate().unwrap_err().to_string();
         assert!(e.contains("use_offset = true"), "{e}");
         let mut cfg = AblateConfig::default();
-        cfg.eval.points.insert("max_dst".into(), toml::Value::Float(1.0));
+        cfg.eval
+            .points
+            .insert("max_dst".into(), toml::Value::Float(1.0));
         let e = format!("{:#}", cfg.resolve_eval().unwrap_err());
         assert!(e.contains("max_dst"), "{e}");
     }
@@ -531,9 +548,14 @@ train = { optim = { lr = 0.0005 } }
         cfg.train.sample.crop_height = 48;
         cfg.train.sample.views = 3;
         cfg.train.net.num_hypotheses_train = 16;
-        cfg.eval.points.insert("tau".into(), toml::Value::Array(vec![0.3.into()]));
+        cfg.eval
+            .points
+            .insert("tau".into(), toml::Value::Array(vec![0.3.into()]));
         let e = cfg.resolve_eval().unwrap();
-        assert_eq!((e.synth.width, e.synth.height, e.synth.depth_num), (64, 48, 16));
+        assert_eq!(
+            (e.synth.width, e.synth.height, e.synth.depth_num),
+            (64, 48, 16)
+        );
         assert_eq!((e.predict.views, e.predict.depth_num), (3, 16));
         assert_eq!((e.predict.max_width, e.predict.max_height), (64, 48));
         // A partial table keeps the synthetic defaults of its other fields.
@@ -543,6 +565,9 @@ train = { optim = { lr = 0.0005 } }
         assert_eq!(cfg.eval.predict["depth_num"].as_integer(), Some(16));
         cfg.eval.seed = 0;
         let mut same = cfg.clone();
-        assert!(same.resolve_eval().is_err(), "eval.seed = data.seed must be refused");
+        assert!(
+            same.resolve_eval().is_err(),
+            "eval.seed = data.seed must be refused"
+        );
     }
 }

@@ -273,8 +273,7 @@ fn evaluate_run(
             .join("eval")
             .join(awmvs_synth::write::scene_dir_name(s.index));
         if out.exists() {
-            std::fs::remove_dir_all(&out)
-                .with_context(|| format!("clearing {}", out.display()))?;
+            std::fs::remove_dir_all(&out).with_context(|| format!("clearing {}", out.display()))?;
         }
         // The L1 baseline is trained on the soft-argmin, so that is its depth.
         let expectation = run.variant.loss == LossKind::L1;
@@ -308,14 +307,9 @@ fn evaluate_run(
             ..Metrics::default()
         };
         if let Some(cloud) = cloud.filter(|c| !c.is_empty()) {
-            let p = awmvs_eval::eval_points(
-                &cloud.positions,
-                &s.gt_points,
-                &eval.points,
-                None,
-                None,
-            )
-            .with_context(|| format!("point metrics of {}", out.display()))?;
+            let p =
+                awmvs_eval::eval_points(&cloud.positions, &s.gt_points, &eval.points, None, None)
+                    .with_context(|| format!("point metrics of {}", out.display()))?;
             metrics.accuracy = p.report.accuracy;
             metrics.completeness = p.report.completeness;
             metrics.overall = p.report.overall;
@@ -340,7 +334,12 @@ fn evaluate_run(
             metrics,
         });
     }
-    let mean = Metrics::mean_of(&results.iter().map(|r| r.metrics.clone()).collect::<Vec<_>>());
+    let mean = Metrics::mean_of(
+        &results
+            .iter()
+            .map(|r| r.metrics.clone())
+            .collect::<Vec<_>>(),
+    );
     let result = RunEval {
         variant: run.variant.name.clone(),
         loss: run.variant.loss.name().into(),
@@ -412,7 +411,9 @@ pub fn run(args: Args) -> Result<()> {
 
     ctrlc::set_handler(|| {
         if STOP.swap(true, Ordering::SeqCst) {
-            eprintln!("\ninterrupted again: exiting (finished runs and the last checkpoint are kept)");
+            eprintln!(
+                "\ninterrupted again: exiting (finished runs and the last checkpoint are kept)"
+            );
             std::process::exit(130);
         }
         eprintln!("\nCtrl-C: saving a checkpoint after this step (Ctrl-C again to quit at once)");
@@ -439,13 +440,13 @@ pub fn run(args: Args) -> Result<()> {
             return Ok(());
         };
         let (ckpt, step) = (t.checkpoint, t.step);
-        // Trained by an earlier invocation: keep the time recorded then.
+        // Trained by an earlier invocation: keep the time recorded then (0 if none was).
         let seconds = if t.steps_done == 0 {
             std::fs::read_to_string(run.dir.join("eval.json"))
                 .ok()
                 .and_then(|t| serde_json::from_str::<RunEval>(&t).ok())
                 .filter(|r| r.checkpoint == ckpt)
-                .map_or(t.seconds, |r| r.train_seconds)
+                .map_or(0.0, |r| r.train_seconds)
         } else {
             t.seconds
         };
@@ -456,17 +457,20 @@ pub fn run(args: Args) -> Result<()> {
                 run.name(),
                 seconds,
                 result.mean.mae_intervals.unwrap_or(f64::NAN),
-                result
-                    .mean
-                    .overall
-                    .map_or("– (no fused point within the outlier cut)".into(), |o| format!("{o:.4}"))
+                result.mean.overall.map_or(
+                    "– (no fused point within the outlier cut)".into(),
+                    |o| format!("{o:.4}")
+                )
             )
         });
         results.push(result);
         bar.inc(1);
         if STOP.load(Ordering::SeqCst) {
             bar.finish_and_clear();
-            println!("interrupted after {}: run the same command again to continue", run.name());
+            println!(
+                "interrupted after {}: run the same command again to continue",
+                run.name()
+            );
             return Ok(());
         }
     }

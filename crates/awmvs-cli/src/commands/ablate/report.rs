@@ -26,12 +26,28 @@ pub struct Metrics {
 
 /// Metric keys in table order, with their column headers and bar-chart titles.
 pub const METRICS: [(&str, &str, &str); 6] = [
-    ("accuracy", "Acc.", "accuracy (scene units, lower is better)"),
+    (
+        "accuracy",
+        "Acc.",
+        "accuracy (scene units, lower is better)",
+    ),
     ("completeness", "Comp.", "completeness (lower is better)"),
     ("overall", "Overall", "overall (lower is better)"),
-    ("mae_intervals", "MAE (intervals)", "depth MAE (intervals, lower is better)"),
-    ("within_1", "≤ 1 interval (%)", "within 1 interval (%, higher is better)"),
-    ("within_3", "≤ 3 intervals (%)", "within 3 intervals (%, higher is better)"),
+    (
+        "mae_intervals",
+        "MAE (intervals)",
+        "depth MAE (intervals, lower is better)",
+    ),
+    (
+        "within_1",
+        "≤ 1 interval (%)",
+        "within 1 interval (%, higher is better)",
+    ),
+    (
+        "within_3",
+        "≤ 3 intervals (%)",
+        "within 3 intervals (%, higher is better)",
+    ),
 ];
 
 impl Metrics {
@@ -182,7 +198,12 @@ pub fn markdown(
         if spe == 0 {
             format!("{} epochs of one pass over the samples", t.epochs)
         } else {
-            format!("{} epochs × {} steps = {} steps", t.epochs, spe, t.epochs * spe)
+            format!(
+                "{} epochs × {} steps = {} steps",
+                t.epochs,
+                spe,
+                t.epochs * spe
+            )
         }
     };
     let _ = writeln!(
@@ -244,9 +265,12 @@ pub fn markdown(
         eval.points.downsample,
         eval.points.max_dist
     );
-    let (train_s, eval_s) = summaries.iter().flat_map(|v| &v.runs).fold((0.0, 0.0), |a, r| {
-        (a.0 + r.train_seconds, a.1 + r.eval_seconds)
-    });
+    let (train_s, eval_s) = summaries
+        .iter()
+        .flat_map(|v| &v.runs)
+        .fold((0.0, 0.0), |a, r| {
+            (a.0 + r.train_seconds, a.1 + r.eval_seconds)
+        });
     let _ = writeln!(
         s,
         "- wall time recorded: {:.0} s training, {:.0} s evaluation (runs finished by an earlier invocation keep their times)\n",
@@ -300,7 +324,13 @@ pub fn markdown(
         .filter(|v| v.variant.tables().contains(&4))
         .collect();
     // Grouped as in the paper: W rows first, without before with offsets.
-    t4.sort_by_key(|v| (v.variant.label() != "W", v.variant.label(), v.variant.use_offset));
+    t4.sort_by_key(|v| {
+        (
+            v.variant.label() != "W",
+            v.variant.label(),
+            v.variant.use_offset,
+        )
+    });
     for v in t4 {
         let _ = writeln!(
             s,
@@ -455,6 +485,9 @@ mod tests {
             },
         ];
         let m = Metrics::mean_of(&scenes);
-        assert_eq!((m.mae_intervals, m.overall, m.accuracy), (Some(1.5), Some(4.0), None));
+        assert_eq!(
+            (m.mae_intervals, m.overall, m.accuracy),
+            (Some(1.5), Some(4.0), None)
+        );
     }
 }
