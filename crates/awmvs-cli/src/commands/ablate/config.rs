@@ -399,7 +399,7 @@ impl AblateConfig {
 
         // Depth maps must come out at the GT's size: no shrink, no crop.
         ensure!(
-            synth.width % 4 == 0 && synth.height % 4 == 0,
+            synth.width.is_multiple_of(4) && synth.height.is_multiple_of(4),
             "eval.synth: {}x{} must be multiples of 4 (the network's input; depth maps are compared at the GT's size)",
             synth.width,
             synth.height
