@@ -570,4 +570,27 @@ train = { optim = { lr = 0.0005 } }
             "eval.seed = data.seed must be refused"
         );
     }
+
+    #[test]
+    fn the_presets_parse_and_resolve() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        for (name, runs, views) in [
+            ("ablate_smoke.toml", 4, 4),
+            ("ablate_small.toml", 15, 5),
+            ("ablate_large.toml", 15, 9),
+        ] {
+            let mut cfg = AblateConfig::load(&dir.join(name)).unwrap();
+            cfg.validate().unwrap();
+            let eval = cfg.resolve_eval().unwrap();
+            assert_eq!(cfg.variants.len() * cfg.seeds.len(), runs, "{name}");
+            assert_eq!(eval.synth.num_views, views, "{name}");
+            for v in &cfg.variants {
+                let run = cfg.run_config(v, cfg.seeds[0]).unwrap();
+                run.validate().unwrap();
+            }
+            // The effective config reads back as itself.
+            let again = AblateConfig::from_toml(&cfg.to_toml().unwrap(), Path::new(".")).unwrap();
+            assert_eq!(again, cfg, "{name}");
+        }
+    }
 }
