@@ -149,10 +149,16 @@ fn demo_reconstructs_the_scene_onto_its_ground_truth() {
         // Not a blank picture: the depth varies over the view.
         let first = img.data()[0];
         assert!(img.data().iter().any(|px| *px != first));
-        assert!(d.join(format!("network/previews/depth_{v:08}.png")).exists());
+        assert!(
+            d.join(format!("network/previews/depth_{v:08}.png"))
+                .exists()
+        );
     }
     let summary = std::fs::read_to_string(d.join("summary.txt")).unwrap();
-    assert!(summary.contains("network") && summary.contains("plane_sweep"), "{summary}");
+    assert!(
+        summary.contains("network") && summary.contains("plane_sweep"),
+        "{summary}"
+    );
     // The fused cloud lies on the GT surface: DTU accuracy and completeness (mean distances)
     // within a few of the scene's depth intervals, against an interval of ≈0.025 and a scene
     // ≈5 units deep.
@@ -164,8 +170,14 @@ fn demo_reconstructs_the_scene_onto_its_ground_truth() {
     let unit = depth["views"][0]["depth_interval"].as_f64().unwrap();
     let acc = points["accuracy"].as_f64().unwrap() / unit;
     let comp = points["completeness"].as_f64().unwrap() / unit;
-    assert!(acc < ACCURACY_INTERVALS, "accuracy {acc} intervals\n{summary}");
-    assert!(comp < COMPLETENESS_INTERVALS, "completeness {comp} intervals\n{summary}");
+    assert!(
+        acc < ACCURACY_INTERVALS,
+        "accuracy {acc} intervals\n{summary}"
+    );
+    assert!(
+        comp < COMPLETENESS_INTERVALS,
+        "completeness {comp} intervals\n{summary}"
+    );
     let cloud = awmvs_io::read_ply(&d.join("network/points.ply")).unwrap();
     assert!(cloud.len() > 5000, "{} points\n{summary}", cloud.len());
 }

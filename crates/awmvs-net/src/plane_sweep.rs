@@ -390,7 +390,7 @@ mod tests {
         )
         .unwrap();
         let cfg = PlaneSweepConfig::default();
-        assert!(plane_sweep(&[img.clone()], &[cam], &hyp, &cfg).is_err());
+        assert!(plane_sweep(std::slice::from_ref(&img), &[cam], &hyp, &cfg).is_err());
         let e = plane_sweep(&[img.clone(), small], &[cam, cam], &hyp, &cfg).unwrap_err();
         assert!(e.contains("4x8"), "{e}");
         let bad = PlaneSweepConfig {

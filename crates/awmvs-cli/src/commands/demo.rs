@@ -1,8 +1,8 @@
 //! `awmvs demo`: the whole pipeline on a built-in synthetic scene, everything under one folder.
 //!
 //! Synthesize a scene with exact ground truth, reconstruct it with the built-in weights (predict
-//! + fuse, as `awmvs reconstruct` does), run the classical plane-sweep baseline through the same
-//! fusion, and score both against the ground truth (`awmvs eval depth` and `eval points`).
+//! and fuse, as `awmvs reconstruct` does), run the classical plane-sweep baseline through the
+//! same fusion, and score both against the ground truth (`awmvs eval depth` and `eval points`).
 //! Thresholds of the point metrics are in units of the scene's mean depth interval, because a
 //! synthetic scene has no millimetres.
 
