@@ -2,28 +2,13 @@
 //! report's rows agree with every run's eval.json, the chart is a PNG, a second invocation
 //! skips finished runs and a run without eval.json is evaluated again.
 
+mod common;
+use common::{awmvs, text};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 fn smoke_config() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/ablate_smoke.toml")
-}
-
-fn awmvs(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_awmvs"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run awmvs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 /// The cells of the row of `variant` in the "All variants" table.

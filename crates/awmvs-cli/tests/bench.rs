@@ -1,26 +1,11 @@
 //! `awmvs bench net` end to end at tiny probe shapes: well-formed JSON with every case key, the
 //! table, the baseline columns. Nothing here depends on how long anything takes.
 
+mod common;
+use common::text;
+
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn awmvs(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_awmvs"))
-        .args(args)
-        .current_dir(dir)
-        .env("RAYON_NUM_THREADS", "1")
-        .output()
-        .expect("run awmvs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+use std::process::Output;
 
 const KEYS: [&str; 8] = [
     "train_160x128_d48_v3",
@@ -139,4 +124,8 @@ fn the_pytorch_script_writes_the_same_case_keys() {
     for field in ["ms=ms", "rss_mb=rss", "how=how", "cases=results"] {
         assert!(src.contains(field), "{field}");
     }
+}
+
+fn awmvs(args: &[&str], dir: &Path) -> Output {
+    common::awmvs_env(args, dir, &[("RAYON_NUM_THREADS", "1")])
 }

@@ -1,24 +1,7 @@
 //! End-to-end tests of the `awmvs` binary: synth → info, readback, and clear failures.
 
-use std::path::Path;
-use std::process::{Command, Output};
-
-fn awmvs(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_awmvs"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run awmvs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+mod common;
+use common::{awmvs, text};
 
 #[test]
 fn synth_then_info_succeeds_and_reads_back_identically() {

@@ -1,25 +1,10 @@
 //! End-to-end tests of `awmvs eval`: synth a scene, score its GT against itself (perfect
 //! numbers), a missing prediction, and the points JSON keys and files.
 
+mod common;
+use common::{awmvs, text};
+
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn awmvs(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_awmvs"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run awmvs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()

@@ -1,23 +1,10 @@
 //! `awmvs fuse` end to end on a synthetic scene whose GT depth maps stand in for predictions.
 
+mod common;
+use common::text;
+
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn awmvs(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_awmvs"))
-        .args(args)
-        .output()
-        .expect("run awmvs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+use std::process::Output;
 
 /// A synthetic scene laid out as `awmvs predict` output: its GT depths as `depth/`.
 fn prediction_folder(dir: &Path) {
@@ -117,4 +104,8 @@ fn fuse_errors_name_the_problem() {
     let o = awmvs(&["fuse", dir.to_str().unwrap(), "--stride", "0"]);
     let t = text(&o);
     assert!(!o.status.success() && t.contains("stride"), "{t}");
+}
+
+fn awmvs(args: &[&str]) -> Output {
+    common::awmvs(args, Path::new("."))
 }

@@ -4,25 +4,8 @@
 #[path = "../../awmvs-colmap/tests/support/mod.rs"]
 mod support;
 
-use std::path::Path;
-use std::process::{Command, Output};
-
-fn awmvs(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_awmvs"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run awmvs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+mod common;
+use common::{awmvs, text};
 
 #[test]
 fn import_then_info_and_reconstruct() {

@@ -1,29 +1,15 @@
 //! `awmvs train` end to end on the tiny config: the run folder's files, resume, Ctrl-C, and
 //! clear failures.
 
+mod common;
+use common::{awmvs, text};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn tiny_config() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/train_tiny.toml")
-}
-
-fn awmvs(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_awmvs"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run awmvs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 fn lines(path: &Path) -> Vec<serde_json::Value> {

@@ -3,26 +3,10 @@
 //! (The full comparison over several scenes is `benches/compare_depth_methods.sh`; its numbers
 //! are in weights/PROVENANCE.md.)
 
+mod common;
+use common::{awmvs, check};
+
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn awmvs(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_awmvs"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run awmvs")
-}
-
-fn check(o: &Output) {
-    assert!(
-        o.status.success(),
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
 
 /// `(MAE in scene intervals, share within 3 intervals)` of `method_args` on scene `s`.
 fn score(dir: &Path, name: &str, method_args: &[&str]) -> (f64, f64) {
