@@ -105,15 +105,7 @@ impl DepthHypotheses {
     /// Local spacing at plane `i`: the distance to the neighbouring planes, averaged where
     /// there are two (always positive, whatever the sweep order).
     pub fn spacing(&self, i: usize) -> f64 {
-        let d = &self.depths;
-        let n = d.len();
-        if i == 0 {
-            (d[1] - d[0]).abs()
-        } else if i == n - 1 {
-            (d[n - 1] - d[n - 2]).abs()
-        } else {
-            0.5 * (d[i + 1] - d[i - 1]).abs()
-        }
+        local_spacing(&self.depths, i)
     }
 
     /// Index of the plane nearest to `depth` (the class label of a ground-truth depth).
@@ -125,6 +117,20 @@ impl DepthHypotheses {
             }
         }
         best
+    }
+}
+
+/// The local spacing of plane `i` of any plane list with at least 2 planes: the distance to the
+/// neighbour at the ends, half the distance between both neighbours inside (what offsets and
+/// interval-relative errors are measured in).
+pub fn local_spacing(depths: &[f64], i: usize) -> f64 {
+    let n = depths.len();
+    if i == 0 {
+        (depths[1] - depths[0]).abs()
+    } else if i == n - 1 {
+        (depths[n - 1] - depths[n - 2]).abs()
+    } else {
+        0.5 * (depths[i + 1] - depths[i - 1]).abs()
     }
 }
 

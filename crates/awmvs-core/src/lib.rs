@@ -16,4 +16,4 @@ pub use camera::{Camera, plane_homography};
 pub use error::GeometryError;
 pub use glam::{DMat3, DMat4, DVec2, DVec3, DVec4};
 pub use grid::{DepthMap, Grid, RgbImage};
-pub use hypotheses::{DepthHypotheses, DepthRange, DepthSampling};
+pub use hypotheses::{DepthHypotheses, DepthRange, DepthSampling, local_spacing};

@@ -18,17 +18,8 @@ pub struct HypothesisPlanes {
 }
 
 fn spacing_of(depths: &[f64]) -> Vec<f64> {
-    let n = depths.len();
-    (0..n)
-        .map(|i| {
-            if i == 0 {
-                (depths[1] - depths[0]).abs()
-            } else if i == n - 1 {
-                (depths[n - 1] - depths[n - 2]).abs()
-            } else {
-                0.5 * (depths[i + 1] - depths[i - 1]).abs()
-            }
-        })
+    (0..depths.len())
+        .map(|i| awmvs_core::local_spacing(depths, i))
         .collect()
 }
 

@@ -103,14 +103,11 @@ impl PredictConfig {
 
     /// The depth range of a cam depth line under these options.
     pub fn range(&self, line: &DepthLine) -> Result<DepthRange, awmvs_core::GeometryError> {
-        match *line {
-            DepthLine::MinInterval { min, interval } => DepthRange::from_min_interval(
-                min,
-                interval * self.interval_scale,
-                self.default_depth_num,
-            ),
-            other => other.range(self.default_depth_num),
+        crate::data::RangeOptions {
+            depth_num: self.default_depth_num,
+            interval_scale: self.interval_scale,
         }
+        .range(line)
     }
 }
 
