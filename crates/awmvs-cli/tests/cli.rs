@@ -163,12 +163,17 @@ fn demo_reconstructs_the_scene_onto_its_ground_truth() {
     );
     let cloud = awmvs_io::read_ply(&d.join("network/points.ply")).unwrap();
     assert!(cloud.len() > 5000, "{} points\n{summary}", cloud.len());
+    // And better than the classical plane sweep through the same fusion.
+    let sweep = json("plane_sweep/eval_points.json");
+    let overall = |p: &serde_json::Value| p["overall"].as_f64().unwrap();
+    assert!(overall(&points) < overall(&sweep), "{summary}");
 }
 
-/// Bounds of the demo test, set from the measured numbers in weights/PROVENANCE.md with room
-/// for run-to-run differences of the fusion (none expected: everything is seeded).
-const ACCURACY_INTERVALS: f64 = 3.0;
-const COMPLETENESS_INTERVALS: f64 = 6.0;
+/// Bounds of the demo test. Measured with the built-in weights (weights/PROVENANCE.md): accuracy
+/// 1.96 and completeness 4.65 intervals (the plane sweep: 2.19 and 5.74). Everything is seeded,
+/// so the margin is for deliberate changes that keep the result as good, not for noise.
+const ACCURACY_INTERVALS: f64 = 2.5;
+const COMPLETENESS_INTERVALS: f64 = 5.5;
 
 #[test]
 fn predict_writes_depth_confidence_cams_and_previews() {

@@ -54,8 +54,8 @@ fn builtin_weights_beat_the_untrained_network_and_the_plane_sweep() {
     let untrained = score(tmp.path(), "untrained", &["--random-init"]);
     let sweep = score(tmp.path(), "sweep", &["--method", "plane-sweep"]);
     let table = format!("trained {trained:?}, untrained {untrained:?}, plane sweep {sweep:?}");
-    assert!(trained.0 < 0.8 * sweep.0, "MAE: {table}");
-    assert!(trained.0 < 0.5 * untrained.0, "MAE: {table}");
+    assert!(trained.0 < 0.5 * sweep.0, "MAE: {table}");
+    assert!(trained.0 < 0.2 * untrained.0, "MAE: {table}");
     assert!(trained.1 > sweep.1, "within 3 intervals: {table}");
     assert!(trained.1 > untrained.1, "within 3 intervals: {table}");
 }
