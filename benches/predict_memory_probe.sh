@@ -2,8 +2,12 @@
 # Peak memory of `awmvs predict` on one 1600x1200 view against the number of hypotheses, without
 # waiting for the whole sweep (≈40 min at D = 128 and ≈2.5 h at D = 512 on 2 CPU cores): each run
 # is sampled every 2 s (VmRSS, VmHWM from /proc) for SECONDS and then stopped. Streaming inference
-# keeps O(H·W) state whatever D is, so the resident size reaches its plateau within the first
-# slices; the printed curves show whether it did.
+# keeps O(H·W) state whatever D is, but at 1600x1200 each slice's temporaries make the RSS swing
+# by about 1 GB, so the running peak (VmHWM) keeps creeping up for minutes: measured 2026-12-12
+# with RAYON_NUM_THREADS=1 and 180 s a run, D = 128 reached 2690 MiB and D = 512 2955 MiB, both
+# still rising. Use a SECONDS_PER_RUN of 10+ minutes, or the full `awmvs bench net` cases, for a
+# number that settles the "under 10% from D = 128 to 512" question; the printed curves show
+# whether the peak has settled.
 #
 #   benches/predict_memory_probe.sh            # D = 128 and 512, 240 s each
 #
