@@ -62,7 +62,7 @@ impl Histogram {
 
 /// DejaVu Sans Mono, the font awmvs-net embeds for its training curves (Bitstream Vera
 /// licence beside it): text without any system font at run time.
-static FONT: &[u8] = include_bytes!("../../awmvs-net/assets/DejaVuSansMono.ttf");
+static FONT: &[u8] = include_bytes!("../../../assets/DejaVuSansMono.ttf");
 static REGISTER: Once = Once::new();
 
 /// Size of one panel in pixels.

@@ -12,7 +12,7 @@ use plotters::style::{FontStyle, register_font};
 use std::path::Path;
 use std::sync::Once;
 
-static FONT: &[u8] = include_bytes!("../../assets/DejaVuSansMono.ttf");
+static FONT: &[u8] = include_bytes!("../../../../assets/DejaVuSansMono.ttf");
 static REGISTER: Once = Once::new();
 
 /// Picture size in pixels.
