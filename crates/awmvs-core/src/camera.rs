@@ -265,6 +265,33 @@ pub fn plane_homography(reference: &Camera, src: &Camera, depth: f64) -> DMat3 {
     src.k * (r_rel + tn) * reference.k_inv
 }
 
+/// The rotation of a quaternion `(qw, qx, qy, qz)` after normalising it (COLMAP's
+/// `qvec2rotmat`, Hamilton convention); `None` for a zero or non-finite quaternion.
+pub fn quaternion_to_rotation(q: [f64; 4]) -> Option<DMat3> {
+    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if !(n.is_finite() && n > 0.0) {
+        return None;
+    }
+    let [w, x, y, z] = q.map(|v| v / n);
+    Some(mat3_from_rows([
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - w * z),
+            2.0 * (x * z + w * y),
+        ],
+        [
+            2.0 * (x * y + w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - w * x),
+        ],
+        [
+            2.0 * (x * z - w * y),
+            2.0 * (y * z + w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
+    ]))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -529,26 +529,8 @@ mod tests {
             ),
         )
             .prop_map(|((x, y, z, w), (tx, ty, tz), (fx, fy, cx, cy, skew))| {
-                let n = (x * x + y * y + z * z + w * w).sqrt();
-                let (x, y, z, w) = (x / n, y / n, z / n, w / n);
-                // Unit quaternion to rotation matrix.
-                let r = mat3_from_rows([
-                    [
-                        1.0 - 2.0 * (y * y + z * z),
-                        2.0 * (x * y - z * w),
-                        2.0 * (x * z + y * w),
-                    ],
-                    [
-                        2.0 * (x * y + z * w),
-                        1.0 - 2.0 * (x * x + z * z),
-                        2.0 * (y * z - x * w),
-                    ],
-                    [
-                        2.0 * (x * z - y * w),
-                        2.0 * (y * z + x * w),
-                        1.0 - 2.0 * (x * x + y * y),
-                    ],
-                ]);
+                // Any non-zero quaternion (normalised inside) gives a rotation.
+                let r = awmvs_core::camera::quaternion_to_rotation([w, x, y, z]).unwrap();
                 let k = mat3_from_rows([[fx, skew, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]);
                 Camera::new(k, r, DVec3::new(tx, ty, tz)).unwrap()
             })

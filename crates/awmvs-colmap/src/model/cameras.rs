@@ -121,13 +121,7 @@ pub fn parse_cameras_bin(data: &[u8]) -> Result<BTreeMap<u32, ColmapCamera>, Par
             ParseError::new(format!("at byte {start}: {m}"))
         })?;
     }
-    if !b.is_empty() {
-        return Err(ParseError::new(format!(
-            "at byte {}: expected the end of the file after {n} cameras, found {} more bytes",
-            b.pos(),
-            b.remaining()
-        )));
-    }
+    b.expect_end(n, "cameras")?;
     Ok(out)
 }
 

@@ -161,13 +161,7 @@ pub fn parse_images_bin(data: &[u8]) -> Result<BTreeMap<u32, ColmapImage>, Parse
             ParseError::new(format!("at byte {start}: {m} ('{}')", shorten(&name)))
         })?;
     }
-    if !b.is_empty() {
-        return Err(ParseError::new(format!(
-            "at byte {}: expected the end of the file after {n} images, found {} more bytes",
-            b.pos(),
-            b.remaining()
-        )));
-    }
+    b.expect_end(n, "images")?;
     Ok(out)
 }
 

@@ -11,7 +11,7 @@ pub mod images;
 pub mod points3d;
 
 use crate::ColmapError;
-use awmvs_core::{DMat3, DVec3};
+use awmvs_core::DVec3;
 use awmvs_io::{IoError, ParseError};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
@@ -336,32 +336,7 @@ pub fn read_model(
     Ok((model, f))
 }
 
-/// The rotation of a quaternion `(qw, qx, qy, qz)` after normalising it (COLMAP's
-/// `qvec2rotmat`); `None` for a zero or non-finite quaternion.
-pub fn quaternion_to_rotation(q: [f64; 4]) -> Option<DMat3> {
-    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-    if !(n.is_finite() && n > 0.0) {
-        return None;
-    }
-    let [w, x, y, z] = q.map(|v| v / n);
-    Some(awmvs_core::camera::mat3_from_rows([
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * z + w * y),
-        ],
-        [
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - w * x),
-        ],
-        [
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ]))
-}
+pub use awmvs_core::camera::quaternion_to_rotation;
 
 impl ColmapPoint3D {
     pub fn position(&self) -> DVec3 {
@@ -393,6 +368,22 @@ impl<'a> Bytes<'a> {
 
     pub(crate) fn pos(&self) -> usize {
         self.pos
+    }
+
+    /// An error unless every byte was read: a file holding more than its `n` records of `what`.
+    pub(crate) fn expect_end(
+        &self,
+        n: impl std::fmt::Display,
+        what: &str,
+    ) -> Result<(), ParseError> {
+        if self.is_empty() {
+            return Ok(());
+        }
+        Err(ParseError::new(format!(
+            "at byte {}: expected the end of the file after {n} {what}, found {} more bytes",
+            self.pos,
+            self.remaining()
+        )))
     }
 
     fn take<const N: usize>(&mut self, what: &str) -> Result<[u8; N], ParseError> {

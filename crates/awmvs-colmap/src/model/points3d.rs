@@ -108,13 +108,7 @@ pub fn parse_points3d_bin(data: &[u8]) -> Result<HashMap<u64, ColmapPoint3D>, Pa
             ParseError::new(format!("at byte {start}: {m}"))
         })?;
     }
-    if !b.is_empty() {
-        return Err(ParseError::new(format!(
-            "at byte {}: expected the end of the file after {n} 3-D points, found {} more bytes",
-            b.pos(),
-            b.remaining()
-        )));
-    }
+    b.expect_end(n, "3-D points")?;
     Ok(out)
 }
 
