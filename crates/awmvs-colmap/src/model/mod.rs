@@ -538,7 +538,7 @@ mod tests {
         assert!((r2 - r).to_cols_array().iter().all(|v| v.abs() < 1e-15));
         let r = quaternion_to_rotation([0.3, -0.5, 0.7, 0.2]).unwrap();
         assert!((r.determinant() - 1.0).abs() < 1e-12);
-        let e = r.transpose() * r - DMat3::IDENTITY;
+        let e = r.transpose() * r - awmvs_core::DMat3::IDENTITY;
         assert!(e.to_cols_array().iter().all(|v| v.abs() < 1e-12));
         assert!(quaternion_to_rotation([0.0; 4]).is_none());
         assert!(quaternion_to_rotation([f64::NAN, 0.0, 0.0, 1.0]).is_none());
