@@ -4,7 +4,12 @@ mod commands;
 mod progress;
 mod weights;
 
+use awmvs_core::alloc::CountingAlloc;
 use clap::{Parser, Subcommand};
+
+/// Counts live and peak heap bytes (`bench net` reports them beside the peak RSS).
+#[global_allocator]
+pub static HEAP: CountingAlloc = CountingAlloc::new();
 
 /// Learning-based multi-view stereo (adaptive Wasserstein loss + offset module, D²HC-RMVSNet backbone).
 ///

@@ -5,6 +5,7 @@
 //! Depth is z-depth along the optical axis; 0 or non-finite means "no depth".
 //! Geometry is computed in `f64`; rasters are stored in `f32`/`u8`.
 
+pub mod alloc;
 pub mod camera;
 pub mod colormap;
 pub mod error;

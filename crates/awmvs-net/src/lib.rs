@@ -21,6 +21,7 @@ pub mod model;
 pub mod offset_head;
 pub mod plane_sweep;
 pub mod predict;
+pub mod streaming;
 pub mod train;
 pub mod warp;
 
@@ -31,6 +32,7 @@ pub use device::{DeviceKind, device};
 pub use error::NetError;
 pub use model::{AwmvsNet, InferOutput, NetConfig, TrainOutput};
 pub use offset_head::{OffsetRange, bound_offset};
+pub use streaming::Streaming;
 
 /// Re-exported so that callers use the same burn as this crate.
 pub use burn;

@@ -1,14 +1,15 @@
 //! The full network and its two forward modes over one set of weights:
 //! training (full probability and offset volumes, differentiable) and streaming inference
-//! (one pass over the slices, online softmax, memory independent of D).
+//! (one pass over the slices, online softmax, memory independent of D; see [`crate::streaming`]).
 
 use crate::NetError;
 use crate::batch::{BatchDims, MvsBatch};
 use crate::cost::{CostAccumulator, CostMode};
 use crate::drenet::{DreNet, FEATURE_CHANNELS};
 use crate::gate::GateNet;
-use crate::hu_lstm::{H4_CHANNELS, HuLstm, HuLstmState};
+use crate::hu_lstm::{HuLstm, HuLstmState};
 use crate::offset_head::{OffsetHead, OffsetRange, bound_offset};
+use crate::streaming::Streaming;
 use crate::warp::WarpGeometry;
 use awmvs_core::{Camera, DepthSampling};
 use burn::module::Module;
@@ -111,67 +112,14 @@ pub struct InferOutput {
 }
 
 /// Per-sample state shared by all slices: features and warp coefficients, computed once.
-struct Sweep {
-    dims: BatchDims,
+pub(crate) struct Sweep {
+    pub(crate) dims: BatchDims,
     /// `[B, 32, H, W]`
     reference: Tensor<4>,
     /// One `[B, 32, H, W]` map per source view.
     sources: Vec<Tensor<4>>,
     /// One geometry (B pairs: each item's reference and that source) per source view.
     geometry: Vec<WarpGeometry>,
-}
-
-/// The online-softmax accumulators of streaming inference.
-struct OnlineSoftmax {
-    max: Tensor<3>,
-    sum: Tensor<3>,
-    weighted_depth: Tensor<3>,
-    best_depth: Tensor<3>,
-}
-
-impl OnlineSoftmax {
-    /// Starts from the first slice: `M = l`, `S = 1`, `E = d`.
-    ///
-    /// # Shapes
-    /// `logit [B, H, W]`, `depth [B, 1, 1]`, `refined [B, H, W]` (`d + u·s`)
-    fn new(logit: Tensor<3>, depth: Tensor<3>, refined: Tensor<3>) -> Self {
-        let sum = logit.ones_like();
-        let weighted_depth = sum.clone() * depth;
-        Self {
-            max: logit,
-            sum,
-            weighted_depth,
-            best_depth: refined,
-        }
-    }
-
-    /// Adds a slice: rescales when the max grows; the argmax moves only on a strictly greater
-    /// logit (ties keep the first slice, as `argmax`).
-    ///
-    /// # Shapes
-    /// `logit [B, H, W]`, `depth [B, 1, 1]`, `refined [B, H, W]`
-    fn update(&mut self, logit: Tensor<3>, depth: Tensor<3>, refined: Tensor<3>) {
-        let better = logit.clone().greater(self.max.clone());
-        let new_max = self.max.clone().max_pair(logit.clone());
-        let rescale = (self.max.clone() - new_max.clone()).exp();
-        let e = (logit - new_max.clone()).exp();
-        self.sum = self.sum.clone() * rescale.clone() + e.clone();
-        self.weighted_depth = self.weighted_depth.clone() * rescale + e * depth;
-        self.best_depth = self.best_depth.clone().mask_where(better, refined);
-        self.max = new_max;
-    }
-
-    /// `confidence = 1/S` (the mode has `l = M`), `expectation = E/S`.
-    ///
-    /// # Shapes
-    /// → three `[B, H, W]`
-    fn finish(self) -> InferOutput {
-        InferOutput {
-            depth: self.best_depth,
-            confidence: self.sum.clone().recip(),
-            expectation: self.weighted_depth / self.sum,
-        }
-    }
 }
 
 impl AwmvsNet {
@@ -198,7 +146,7 @@ impl AwmvsNet {
     ///
     /// `per_view` runs DRENet one view at a time (lower peak memory at inference); otherwise
     /// all `B·V` images go through in one call.
-    fn prepare(&self, batch: &MvsBatch, per_view: bool) -> Result<Sweep, NetError> {
+    pub(crate) fn prepare(&self, batch: &MvsBatch, per_view: bool) -> Result<Sweep, NetError> {
         let dims = batch.dims()?;
         let BatchDims {
             batch: b,
@@ -246,7 +194,7 @@ impl AwmvsNet {
     ///
     /// # Shapes
     /// `depths [B, D]` → `[B, 32, H, W]`
-    fn slice_cost(&self, sweep: &Sweep, depths: &Tensor<2>, d: usize) -> Tensor<4> {
+    pub(crate) fn slice_cost(&self, sweep: &Sweep, depths: &Tensor<2>, d: usize) -> Tensor<4> {
         let depth = depths.clone().narrow(1, d, 1).reshape([sweep.dims.batch]);
         let mut acc =
             CostAccumulator::new(self.config.cost, &self.gatenet, sweep.reference.clone());
@@ -315,103 +263,17 @@ impl AwmvsNet {
 
     /// Streaming inference: one pass over the slices with an online softmax.
     ///
-    /// Peak memory is `O(B·H·W)` whatever D: the features of the V views, the five cells'
-    /// states and two rings of three 8-channel slices for the offset head (slice `d − 2` is
-    /// finished when slice `d` arrives).
+    /// Peak memory is `O(B·H·W)` whatever D (see [`Streaming`]).
     ///
     /// # Shapes
     /// see [`InferOutput`]; `B, H, W` from the batch
     pub fn infer_streaming(&self, batch: &MvsBatch) -> Result<InferOutput, NetError> {
-        let sweep = self.prepare(batch, true)?;
-        let BatchDims {
-            batch: b,
-            depths: num_d,
-            height: h,
-            width: w,
-            ..
-        } = sweep.dims;
-        let device = batch.images.device();
-        let mut state = HuLstmState::zeros(b, h, w, &device);
-        let depth_at = |d: usize| -> Tensor<3> {
-            batch
-                .hypotheses
-                .depths
-                .clone()
-                .narrow(1, d, 1)
-                .reshape([b, 1, 1])
-        };
-        let spacing_at = |d: usize| -> Tensor<3> {
-            batch
-                .hypotheses
-                .spacing
-                .clone()
-                .narrow(1, d, 1)
-                .reshape([b, 1, 1])
-        };
-        let mut acc: Option<OnlineSoftmax> = None;
-        let mut add = |logit: Tensor<3>, d: usize, units: Option<Tensor<3>>| {
-            let depth = depth_at(d);
-            let refined = match units {
-                Some(u) => u * spacing_at(d) + depth.clone(),
-                None => logit.zeros_like() + depth.clone(),
-            };
-            match acc.as_mut() {
-                None => acc = Some(OnlineSoftmax::new(logit, depth, refined)),
-                Some(a) => a.update(logit, depth, refined),
-            }
-        };
+        self.streaming(batch)?.finish()
+    }
 
-        if !self.config.use_offset {
-            for d in 0..num_d {
-                let cost = self.slice_cost(&sweep, &batch.hypotheses.depths, d);
-                let (logit, _) = self.cost_regularization.step(cost.neg(), &mut state);
-                add(logit.reshape([b, h, w]), d, None);
-            }
-        } else {
-            let zeros: Tensor<4> = Tensor::zeros([b, H4_CHANNELS, h, w], &device);
-            let or_zero = |t: &Option<Tensor<4>>| t.clone().unwrap_or_else(|| zeros.clone());
-            // Rings indexed relative to the arriving slice d: h4 at d−2, d−1; r = relu(conv0)
-            // at d−3, d−2; logits at d−2, d−1. `None` is a slice outside [0, D): zero.
-            let (mut h_m2, mut h_m1): (Option<Tensor<4>>, Option<Tensor<4>>) = (None, None);
-            let (mut r_m3, mut r_m2): (Option<Tensor<4>>, Option<Tensor<4>>) = (None, None);
-            let (mut l_m2, mut l_m1): (Option<Tensor<3>>, Option<Tensor<3>>) = (None, None);
-            for d in 0..num_d + 2 {
-                let (l_0, h_0) = if d < num_d {
-                    let cost = self.slice_cost(&sweep, &batch.hypotheses.depths, d);
-                    let (logit, h4) = self.cost_regularization.step(cost.neg(), &mut state);
-                    (Some(logit.reshape([b, h, w])), Some(h4))
-                } else {
-                    (None, None)
-                };
-                // relu(conv0) at d − 1 needs h4 at d − 2, d − 1, d.
-                let r_m1 = if d >= 1 && d - 1 < num_d {
-                    Some(self.offset_head.stream_conv0(
-                        or_zero(&h_m2),
-                        or_zero(&h_m1),
-                        or_zero(&h_0),
-                    ))
-                } else {
-                    None
-                };
-                // The raw offset at d − 2 needs relu(conv0) at d − 3, d − 2, d − 1.
-                if d >= 2 {
-                    let k = d - 2;
-                    let raw = self.offset_head.stream_conv1(
-                        or_zero(&r_m3),
-                        or_zero(&r_m2),
-                        or_zero(&r_m1),
-                    );
-                    let units = bound_offset(raw, self.config.offset_range);
-                    if let Some(logit) = l_m2.take() {
-                        add(logit, k, Some(units));
-                    }
-                }
-                (h_m2, h_m1) = (h_m1, h_0);
-                (r_m3, r_m2) = (r_m2, r_m1);
-                (l_m2, l_m1) = (l_m1, l_0);
-            }
-        }
-        acc.map(OnlineSoftmax::finish)
-            .ok_or_else(|| NetError::Invalid("no depth hypotheses".into()))
+    /// [`infer_streaming`](Self::infer_streaming) one slice at a time: features and warp
+    /// geometry are computed here, each [`Streaming::step`] then runs one slice.
+    pub fn streaming<'a>(&'a self, batch: &'a MvsBatch) -> Result<Streaming<'a>, NetError> {
+        Streaming::new(self, batch)
     }
 }

@@ -284,11 +284,24 @@ pub fn predict_view(
     cfg: &PredictConfig,
     device: &Device,
 ) -> Result<ViewPrediction, NetError> {
+    predict_view_with(net, scene, i, cfg, device, |_, _| {})
+}
+
+/// [`predict_view`], calling `on_slice(done, D)` after each depth slice (for progress bars:
+/// one view at 1600x1200 and D = 512 takes hours on a CPU).
+pub fn predict_view_with(
+    net: &AwmvsNet,
+    scene: &Scene,
+    i: usize,
+    cfg: &PredictConfig,
+    device: &Device,
+    on_slice: impl FnMut(usize, usize),
+) -> Result<ViewPrediction, NetError> {
     let prepared = prepare_input(scene, i, cfg)?;
     let (w, h) = prepared.sample.gt.dims();
     let (batch, _) = collate(std::slice::from_ref(&prepared.sample), device)
         .map_err(|e| NetError::Invalid(e.to_string()))?;
-    let out = net.infer_streaming(&batch)?;
+    let out = net.streaming(&batch)?.finish_with(on_slice)?;
     let to_grid = |t: burn::tensor::Tensor<3>| -> Result<Grid<f32>, NetError> {
         let v = t
             .into_data()

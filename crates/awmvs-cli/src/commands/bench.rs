@@ -604,6 +604,7 @@ fn measure_case(
         v: case.views,
         ms: est.time_s * 1e3,
         rss_mb: est.rss_mb,
+        heap_mb: None,
         how: How::Est,
         reps: None,
         note: format!("{tape_note}{}", probe.describe()),
@@ -648,6 +649,7 @@ fn measure_case(
             let times = run.times.clone();
             result.ms = median(&times) * 1e3;
             result.rss_mb = run.rss_mb;
+            result.heap_mb = run.heap_mb;
             result.how = How::Run;
             result.reps = Some(times.len());
             result.note = format!(
@@ -672,6 +674,7 @@ mod tests {
                 d,
                 times: vec![t * 1.5, t],
                 rss_mb: Some(rss),
+                heap_mb: None,
             }],
             threads: 2,
             checkpointing: false,

@@ -5,7 +5,7 @@ use crate::progress;
 use anyhow::{Context, Result, bail};
 use awmvs_core::DepthSampling;
 use awmvs_net::predict::{
-    DepthMethod, PredictConfig, plane_sweep_view, predict_view, write_pairs, write_prediction,
+    DepthMethod, PredictConfig, plane_sweep_view, predict_view_with, write_pairs, write_prediction,
 };
 use awmvs_net::{AwmvsNet, DeviceKind, LoadOptions, NetConfig};
 use serde::{Deserialize, Serialize};
@@ -223,14 +223,23 @@ pub fn predict_scene_as(
     if chosen.is_empty() {
         bail!("no views selected in {}", scene.files.root.display());
     }
-    let pb = progress::bar(chosen.len() as u64, "predict");
+    // The network's bar counts depth slices (a big view takes minutes to hours), the plane
+    // sweep's views.
+    let per_view = match file.predict.method {
+        DepthMethod::Network => file.predict.depth_num as u64,
+        DepthMethod::PlaneSweep => 1,
+    };
+    let pb = progress::bar(chosen.len() as u64 * per_view, "predict");
     let mut done = Vec::new();
     let mut skipped = Vec::new();
-    for &i in &chosen {
+    for (n, &i) in chosen.iter().enumerate() {
         let id = scene.files.views[i].id;
-        pb.set_message(format!("view {id}"));
+        pb.set_message(format!("view {id} ({}/{})", n + 1, chosen.len()));
+        let start = n as u64 * per_view;
         let predicted = match &net {
-            Some(net) => predict_view(net, scene, i, &file.predict, &device),
+            Some(net) => predict_view_with(net, scene, i, &file.predict, &device, |k, _| {
+                pb.set_position(start + k as u64)
+            }),
             None => plane_sweep_view(scene, i, &file.predict),
         };
         match predicted {
@@ -246,7 +255,7 @@ pub fn predict_scene_as(
                 skipped.push(id);
             }
         }
-        pb.inc(1);
+        pb.set_position(start + per_view);
     }
     pb.finish_and_clear();
     if done.is_empty() {

@@ -43,6 +43,13 @@ pub struct CaseArgs {
     /// Training: burn's balanced gradient checkpointing.
     #[arg(long)]
     pub checkpointing: bool,
+    /// Inference: stop each pass after this many slices (memory traces at shapes whose full
+    /// sweep takes hours; times are then partial).
+    #[arg(long)]
+    pub max_slices: Option<usize>,
+    /// Inference: write one TSV row per streaming step (seconds, live and peak heap, RSS) here.
+    #[arg(long)]
+    pub trace: Option<std::path::PathBuf>,
 }
 
 /// Times and peak RSS after one D.
@@ -53,6 +60,10 @@ pub struct DepthRun {
     pub times: Vec<f64>,
     /// Peak RSS of the process after this D's runs, MiB.
     pub rss_mb: Option<f64>,
+    /// Peak live heap during this D's runs, MiB (the counting allocator; what the program
+    /// holds, without the allocator's caches).
+    #[serde(default)]
+    pub heap_mb: Option<f64>,
 }
 
 /// What the child prints.
@@ -74,7 +85,12 @@ pub fn peak_rss_mb() -> Option<f64> {
 }
 
 fn parse_vmhwm(status: &str) -> Option<f64> {
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    parse_status_mib(status, "VmHWM:")
+}
+
+/// A `kB` field of /proc/self/status in MiB.
+fn parse_status_mib(status: &str, field: &str) -> Option<f64> {
+    let line = status.lines().find(|l| l.starts_with(field))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
 }
@@ -152,10 +168,16 @@ pub fn measure(args: &CaseArgs) -> Result<CaseOutput> {
     sync(&device)?;
     let base_mb = peak_rss_mb();
 
+    let mut trace = match &args.trace {
+        Some(path) => Some(Trace::create(path)?),
+        None => None,
+    };
     let mut runs = Vec::new();
     // One D = 2 pass first warms up (allocator, thread pool) and is not reported.
     let plan = std::iter::once((2, 1)).chain(args.depths.iter().map(|&d| (d, args.reps)));
     for (d, reps) in plan {
+        crate::HEAP.reset_peak();
+        let mut heap_peak = 0;
         let hyp = HypothesisPlanes::from_depths(&[linspace_depths(d)], &device)?;
         let batch = MvsBatch::new(imgs.clone(), vec![cameras.clone()], hyp)?;
         let mut times = Vec::with_capacity(reps);
@@ -173,11 +195,7 @@ pub fn measure(args: &CaseArgs) -> Result<CaseOutput> {
                     drop(grads);
                 }
                 Kind::Infer => {
-                    let out = net.infer_streaming(&batch)?;
-                    let depth = out.depth.into_data();
-                    if depth.num_elements() != args.height * args.width {
-                        bail!("inference returned {} depths", depth.num_elements());
-                    }
+                    heap_peak = heap_peak.max(infer(&net, &batch, d, args, trace.as_mut())?);
                 }
             }
             times.push(t.elapsed().as_secs_f64());
@@ -186,6 +204,7 @@ pub fn measure(args: &CaseArgs) -> Result<CaseOutput> {
             d,
             times,
             rss_mb: peak_rss_mb(),
+            heap_mb: heap_peak_mb(heap_peak),
         });
     }
     runs.remove(0);
@@ -195,6 +214,96 @@ pub fn measure(args: &CaseArgs) -> Result<CaseOutput> {
         threads: rayon::current_num_threads(),
         checkpointing: args.checkpointing && args.kind == Kind::Train,
     })
+}
+
+/// Peak live heap of one D's runs, MiB: `infer_peak` for inference, the allocator's window
+/// (reset at the start of the D) for training; `None` when the counting allocator is not the
+/// global one (unit tests).
+fn heap_peak_mb(infer_peak: usize) -> Option<f64> {
+    crate::HEAP
+        .is_installed()
+        .then(|| mib(infer_peak.max(crate::HEAP.peak_bytes())))
+}
+
+fn mib(bytes: usize) -> f64 {
+    bytes as f64 / (1024.0 * 1024.0)
+}
+
+/// The process's current resident set (`VmRSS`), MiB.
+fn rss_now_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    parse_status_mib(&status, "VmRSS:")
+}
+
+/// One TSV row per streaming step: how memory evolves over the slices of one pass.
+struct Trace {
+    out: std::io::BufWriter<std::fs::File>,
+    start: Instant,
+}
+
+impl Trace {
+    const HEADER: &str = "d\tslice\tseconds\tlive_heap_mib\tstep_peak_heap_mib\trss_mib\thwm_mib";
+
+    fn create(path: &std::path::Path) -> Result<Self> {
+        use std::io::Write;
+        let file = std::fs::File::create(path)
+            .with_context(|| format!("creating the trace {}", path.display()))?;
+        let mut out = std::io::BufWriter::new(file);
+        writeln!(out, "{}", Self::HEADER)?;
+        Ok(Self {
+            out,
+            start: Instant::now(),
+        })
+    }
+
+    /// Writes the row of the step that just ended and starts the next step's peak window.
+    fn row(&mut self, d: usize, slice: usize) -> Result<()> {
+        use std::io::Write;
+        let opt = |v: Option<f64>| v.map_or_else(|| "nan".to_string(), |m| format!("{m:.3}"));
+        writeln!(
+            self.out,
+            "{d}\t{slice}\t{:.3}\t{:.3}\t{:.3}\t{}\t{}",
+            self.start.elapsed().as_secs_f64(),
+            mib(crate::HEAP.live_bytes()),
+            mib(crate::HEAP.peak_bytes()),
+            opt(rss_now_mb()),
+            opt(peak_rss_mb()),
+        )?;
+        self.out.flush()?;
+        Ok(())
+    }
+}
+
+/// One streaming pass (or its first `--max-slices` slices), traced step by step if asked;
+/// returns the pass's peak live heap in bytes (tracing resets the peak window at every step, so
+/// that each row has its own step's peak).
+fn infer(
+    net: &AwmvsNet,
+    batch: &MvsBatch,
+    d: usize,
+    args: &CaseArgs,
+    mut trace: Option<&mut Trace>,
+) -> Result<usize> {
+    crate::HEAP.reset_peak();
+    let mut peak = 0;
+    let mut s = net.streaming(batch)?;
+    let limit = args.max_slices.unwrap_or(usize::MAX);
+    while s.slices_done() < limit && s.step() {
+        if let Some(t) = trace.as_deref_mut() {
+            t.row(d, s.slices_done())?;
+            peak = peak.max(crate::HEAP.reset_peak());
+        }
+    }
+    if s.is_done() {
+        let depth = s.finish()?.depth.into_data();
+        if depth.num_elements() != args.height * args.width {
+            bail!("inference returned {} depths", depth.num_elements());
+        }
+        if let Some(t) = trace {
+            t.row(d, d)?;
+        }
+    }
+    Ok(peak.max(crate::HEAP.peak_bytes()))
 }
 
 /// `awmvs bench net-case`: measure and print one JSON line.
@@ -241,11 +350,71 @@ mod tests {
                 reps: 1,
                 device: DeviceKind::Cpu,
                 checkpointing: kind == Kind::Train,
+                max_slices: None,
+                trace: None,
             })
             .unwrap();
             assert_eq!(out.runs.len(), 1);
             assert_eq!(out.runs[0].d, 3);
             assert_eq!(out.runs[0].times.len(), 1);
+            // The binary's counting allocator is the global one in its unit tests too; the
+            // pass must at least have held the two views' 32-channel features.
+            let heap = out.runs[0].heap_mb.unwrap();
+            assert!(
+                heap > 2.0 * 32.0 * 256.0 * 4.0 / (1024.0 * 1024.0),
+                "{heap}"
+            );
         }
+    }
+
+    #[test]
+    fn the_trace_has_one_row_per_step_and_stops_at_max_slices() {
+        let dir = tempfile::tempdir().unwrap();
+        let rows = |max_slices: Option<usize>| {
+            let path = dir.path().join("trace.tsv");
+            measure(&CaseArgs {
+                kind: Kind::Infer,
+                width: 16,
+                height: 16,
+                views: 2,
+                depths: vec![6],
+                reps: 1,
+                device: DeviceKind::Cpu,
+                checkpointing: false,
+                max_slices,
+                trace: Some(path.clone()),
+            })
+            .unwrap();
+            let text = std::fs::read_to_string(&path).unwrap();
+            let mut lines = text.lines();
+            assert_eq!(lines.next(), Some(Trace::HEADER));
+            lines
+                .map(|l| l.split('\t').map(str::to_string).collect::<Vec<_>>())
+                .collect::<Vec<_>>()
+        };
+        // The D = 2 warm-up (2 slices, 2 ring flushes, the finish row), then D = 6 alike.
+        let full = rows(None);
+        let slices: Vec<(&str, &str)> = full
+            .iter()
+            .map(|r| (r[0].as_str(), r[1].as_str()))
+            .collect();
+        let mut expected = vec![("2", "1"), ("2", "2"), ("2", "2"), ("2", "2"), ("2", "2")];
+        expected.extend([("6", "1"), ("6", "2"), ("6", "3"), ("6", "4"), ("6", "5")]);
+        expected.extend([("6", "6"), ("6", "6"), ("6", "6"), ("6", "6")]);
+        assert_eq!(slices, expected);
+        for r in &full {
+            assert_eq!(r.len(), 7);
+            let live: f64 = r[3].parse().unwrap();
+            let peak: f64 = r[4].parse().unwrap();
+            assert!(live > 0.0 && peak >= live, "{r:?}");
+        }
+        let cut = rows(Some(3));
+        assert_eq!(
+            cut.len(),
+            5 + 3,
+            "warm-up rows, then 3 slices and no finish row"
+        );
+        assert!(cut[5..].iter().all(|r| r[0] == "6"));
+        assert_eq!(cut[7][1], "3");
     }
 }

@@ -160,6 +160,9 @@ pub struct CaseResult {
     /// Peak resident set size of the process, MiB (`None` where the OS does not say).
     #[serde(default)]
     pub rss_mb: Option<f64>,
+    /// Peak live heap, MiB (runs only: awmvs's counting allocator; absent for PyTorch).
+    #[serde(default)]
+    pub heap_mb: Option<f64>,
     pub how: How,
     /// Timed repetitions at the real shape (runs only).
     #[serde(default)]
@@ -298,6 +301,7 @@ pub fn table(cases: &[Case], ours: &Report, baseline: Option<&Report>) -> String
         "tape",
         "time",
         "peak RSS MiB",
+        "peak heap MiB",
         "how",
     ];
     if baseline.is_some() {
@@ -329,6 +333,7 @@ pub fn table(cases: &[Case], ours: &Report, baseline: Option<&Report>) -> String
             tape.to_string(),
             fmt_time(r.ms),
             fmt_rss(r.rss_mb),
+            fmt_rss(r.heap_mb),
             fmt_how(r),
         ];
         if let Some(base) = baseline {
@@ -378,6 +383,7 @@ mod tests {
             v: case.views,
             ms,
             rss_mb: Some(100.0),
+            heap_mb: None,
             how,
             reps: (how == How::Run).then_some(3),
             note: "n".into(),
