@@ -208,18 +208,65 @@ impl AwmvsNet {
         self.load_from(&mut store).map_err(|e| e.to_string())
     }
 
-    /// Saves the weights as safetensors with PyTorch (D²HC) key names, f32.
+    /// Saves the weights as safetensors with PyTorch (D²HC) key names, f32, atomically.
+    ///
+    /// The header is written with sorted keys ([`canonical_safetensors`]): burn builds it from
+    /// hash maps, so the same weights would otherwise give files (and manifest hashes) that
+    /// differ from run to run.
     pub fn save_safetensors(&self, path: &Path) -> Result<(), NetError> {
-        let mut store = SafetensorsStore::from_file(path)
+        let fail = |message: String| NetError::Checkpoint {
+            path: path.to_path_buf(),
+            message,
+        };
+        let mut store = SafetensorsStore::from_bytes(None)
             .remap(remapper(false)?)
             .with_to_adapter(BurnToPyTorchAdapter)
-            .overwrite(true)
             .metadata("format", "awmvs-net")
             .metadata("keys", "d2hc-pytorch");
         self.save_into(&mut store)
-            .map_err(|e| NetError::Checkpoint {
-                path: path.to_path_buf(),
-                message: e.to_string(),
-            })
+            .map_err(|e| fail(e.to_string()))?;
+        let bytes = store.get_bytes().map_err(|e| fail(e.to_string()))?;
+        let bytes = canonical_safetensors(&bytes).map_err(fail)?;
+        awmvs_io::write_atomic(path, |w| w.write_all(&bytes)).map_err(|e| fail(e.to_string()))
     }
+}
+
+/// The same safetensors file with its JSON header re-serialised with every object's keys
+/// sorted, padded with spaces to a multiple of 8 bytes (the format's alignment); the tensor
+/// bytes are untouched (their offsets are relative to the end of the header).
+pub fn canonical_safetensors(bytes: &[u8]) -> Result<Vec<u8>, String> {
+    fn sorted(v: serde_json::Value) -> serde_json::Value {
+        match v {
+            serde_json::Value::Object(map) => {
+                let tree: std::collections::BTreeMap<String, serde_json::Value> =
+                    map.into_iter().map(|(k, v)| (k, sorted(v))).collect();
+                serde_json::Value::Object(tree.into_iter().collect())
+            }
+            serde_json::Value::Array(items) => {
+                serde_json::Value::Array(items.into_iter().map(sorted).collect())
+            }
+            other => other,
+        }
+    }
+    let len_bytes: [u8; 8] = bytes
+        .get(..8)
+        .and_then(|b| b.try_into().ok())
+        .ok_or("safetensors data shorter than its 8-byte header length")?;
+    let header_len = usize::try_from(u64::from_le_bytes(len_bytes))
+        .map_err(|_| "safetensors header length does not fit in memory".to_string())?;
+    let end = 8usize
+        .checked_add(header_len)
+        .filter(|&e| e <= bytes.len())
+        .ok_or("safetensors header runs past the end of the data")?;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..end])
+        .map_err(|e| format!("safetensors header is not JSON: {e}"))?;
+    let mut text = serde_json::to_vec(&sorted(header)).map_err(|e| e.to_string())?;
+    while text.len() % 8 != 0 {
+        text.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - end);
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[end..]);
+    Ok(out)
 }

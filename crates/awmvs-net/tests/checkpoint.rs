@@ -147,6 +147,23 @@ fn safetensors_round_trip_is_exact_and_uses_pytorch_names() {
     let path_b = dir.path().join("b.safetensors");
     b.save_safetensors(&path_b).unwrap();
     assert_eq!(read_st(&path_b), file);
+    // The whole file, header included: its keys are sorted, so the bytes (and a manifest's
+    // SHA-256) are the same however burn's hash maps were ordered.
+    let bytes = std::fs::read(&path).unwrap();
+    assert_eq!(std::fs::read(&path_b).unwrap(), bytes);
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    assert_eq!(n % 8, 0);
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let keys: Vec<&String> = header.as_object().unwrap().keys().collect();
+    let mut sorted = keys.clone();
+    sorted.sort();
+    assert_eq!(keys, sorted);
+    assert_eq!(header["__metadata__"]["keys"], "d2hc-pytorch");
+    // Canonicalising is idempotent, and it does not touch the tensor bytes.
+    assert_eq!(
+        awmvs_net::checkpoint::canonical_safetensors(&bytes).unwrap(),
+        bytes
+    );
     // And the same outputs.
     let batch = random_batch(1, 2, 8, 8, 3, &device);
     let (oa, ob) = (
