@@ -1,40 +1,59 @@
 #!/usr/bin/env bash
-# Peak memory of `awmvs predict` on one 1600x1200 view against the number of hypotheses, without
-# waiting for the whole sweep (≈40 min at D = 128 and ≈2.5 h at D = 512 on 2 CPU cores): each run
-# is sampled every 2 s (VmRSS, VmHWM from /proc) for SECONDS and then stopped. Streaming inference
-# keeps O(H·W) state whatever D is, but at 1600x1200 each slice's temporaries make the RSS swing
-# by about 1 GB, so the running peak (VmHWM) keeps creeping up for minutes: measured 2026-12-12
-# with RAYON_NUM_THREADS=1 and 180 s a run, D = 128 reached 2690 MiB and D = 512 2955 MiB, both
-# still rising. Use a SECONDS_PER_RUN of 10+ minutes, or the full `awmvs bench net` cases, for a
-# number that settles the "under 10% from D = 128 to 512" question; the printed curves show
-# whether the peak has settled.
+# Memory of streaming inference at 1600x1200 against the number of hypotheses D, slice by slice,
+# without waiting for whole sweeps (≈40 min at D = 128 and ≈2.5 h at D = 512 on 2 CPU cores).
 #
-#   benches/predict_memory_probe.sh            # D = 128 and 512, 240 s each
+# Each D runs in its own `awmvs bench net-case --kind infer` process (3 views, the bench rig)
+# with `--trace`: after every streaming step it writes the live heap (the binary's counting
+# allocator: what the program holds, to the byte), that step's peak heap, VmRSS and VmHWM.
+# `--max-slices K` stops each pass after K slices. A pass is the same computation at every slice
+# (same shapes, same tensors alive between steps), so if the live heap between steps and the
+# per-step peak are flat over the first K slices (from the fourth, once the offset rings are full), the peak of the whole sweep is that of one
+# slice whatever D is; the summary prints both ranges and the ratio of the D's peaks.
 #
-# Environment: AWMVS (binary, default target/release/awmvs), SECONDS_PER_RUN (240), DEPTHS
-# ("128 512"), OUT (a temporary folder). Synthesizes a 3-view 1600x1200 scene (seed 5) first.
+#   benches/predict_memory_probe.sh                 # D = 128 and 512, 40 slices each
+#   MAX_SLICES= benches/predict_memory_probe.sh     # whole sweeps (hours)
+#
+# Environment: AWMVS (binary, default target/release/awmvs), DEPTHS ("128 512"), MAX_SLICES (40;
+# empty for whole sweeps), THREADS (RAYON_NUM_THREADS per run, default 1), PARALLEL (1: run the
+# D's at the same time, default 1), WIDTH x HEIGHT (1600 x 1200), OUT (a temporary folder).
 set -euo pipefail
 AWMVS=${AWMVS:-target/release/awmvs}
-SECONDS_PER_RUN=${SECONDS_PER_RUN:-240}
 DEPTHS=${DEPTHS:-"128 512"}
+MAX_SLICES=${MAX_SLICES-40}
+THREADS=${THREADS:-1}
+PARALLEL=${PARALLEL:-1}
+WIDTH=${WIDTH:-1600}
+HEIGHT=${HEIGHT:-1200}
 OUT=${OUT:-$(mktemp -d)}
-scene="$OUT/scene"
-[ -d "$scene" ] || "$AWMVS" -q synth --out "$scene" --views 3 --width 1600 --height 1200 --seed 5
+mkdir -p "$OUT"
+limit=()
+[ -n "$MAX_SLICES" ] && limit=(--max-slices "$MAX_SLICES")
+pids=()
 for d in $DEPTHS; do
-  "$AWMVS" -q predict "$scene" --out "$OUT/pred_$d" --views 3 --depth-num "$d" \
-    --max-width 1600 --max-height 1200 --only 0 &
-  pid=$!
-  log="$OUT/rss_$d.tsv"
-  echo -e "seconds\trss_mib\thwm_mib" > "$log"
-  for ((t = 0; t < SECONDS_PER_RUN; t += 2)); do
-    sleep 2
-    [ -r "/proc/$pid/status" ] || break
-    rss=$(awk '/VmRSS/ {print $2}' "/proc/$pid/status")
-    hwm=$(awk '/VmHWM/ {print $2}' "/proc/$pid/status")
-    echo -e "$((t + 2))\t$((rss / 1024))\t$((hwm / 1024))" >> "$log"
-  done
-  kill "$pid" 2>/dev/null || true
-  wait "$pid" 2>/dev/null || true
-  echo "D = $d: peak RSS $(tail -1 "$log" | cut -f3) MiB after $(tail -1 "$log" | cut -f1) s"
-  awk 'NR > 1 && (NR - 2) % 15 == 0 {printf "  t=%ss rss=%s MiB hwm=%s MiB\n", $1, $2, $3}' "$log"
+  RAYON_NUM_THREADS=$THREADS "$AWMVS" -q bench net-case --kind infer --width "$WIDTH" --height "$HEIGHT" \
+    --views 3 --depths "$d" "${limit[@]}" --trace "$OUT/trace_$d.tsv" > "$OUT/case_$d.json" &
+  pids+=($!)
+  [ "$PARALLEL" = 1 ] || wait "${pids[-1]}"
 done
+wait "${pids[@]}"
+echo "traces in $OUT"
+printf '%-6s %6s %22s %22s %12s %12s\n' D rows "live heap MiB (≥4)" "step peak MiB (≥4)" "peak heap" "VmHWM MiB"
+for d in $DEPTHS; do
+  # Rows of this D (the D = 2 warm-up pass comes first); the steady range is the slice steps
+  # from the fourth on (the offset rings are full), without the flushes and the end row.
+  awk -F'\t' -v d="$d" 'NR > 1 && $1 == d {
+      n++; if ($5 > peak) peak = $5; if ($7 > hwm) hwm = $7
+      if ($2 != "end" && $2 >= 4 && $2 <= d) {
+        if (!s || $4 < lmin) lmin = $4; if (!s || $4 > lmax) lmax = $4
+        if (!s || $5 < pmin) pmin = $5; if (!s || $5 > pmax) pmax = $5; s = 1
+      }
+    }
+    END { printf "%-6s %6d %10.1f..%-10.1f %10.1f..%-10.1f %12.1f %12.1f\n",
+                 d, n, lmin, lmax, pmin, pmax, peak, hwm }' "$OUT/trace_$d.tsv"
+done | tee "$OUT/summary.txt"
+set -- $DEPTHS
+if [ $# -ge 2 ]; then
+  awk -v a="$1" -v b="${!#}" '$1 == a {pa = $(NF-1); ha = $NF} $1 == b {pb = $(NF-1); hb = $NF}
+    END { printf "peak heap D=%s / D=%s: %+.2f%%   VmHWM: %+.2f%%\n", b, a, 100 * (pb / pa - 1), 100 * (hb / ha - 1) }' \
+    "$OUT/summary.txt"
+fi

@@ -125,7 +125,13 @@ impl<'a> Streaming<'a> {
         self.next.min(self.num_slices())
     }
 
-    fn num_steps(&self) -> usize {
+    /// Steps taken so far: slices, then (with the offset head) two ring flushes.
+    pub fn steps_done(&self) -> usize {
+        self.next
+    }
+
+    /// All steps of the pass: `D`, or `D + 2` with the offset head.
+    pub fn num_steps(&self) -> usize {
         self.num_slices() + if self.net.config.use_offset { 2 } else { 0 }
     }
 

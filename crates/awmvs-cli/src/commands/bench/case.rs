@@ -235,14 +235,15 @@ fn rss_now_mb() -> Option<f64> {
     parse_status_mib(&status, "VmRSS:")
 }
 
-/// One TSV row per streaming step: how memory evolves over the slices of one pass.
+/// One TSV row per streaming step (`step` 1..=D, then 2 ring flushes with the offset head, then
+/// `end` after the outputs are read back): how memory evolves over the slices of one pass.
 struct Trace {
     out: std::io::BufWriter<std::fs::File>,
     start: Instant,
 }
 
 impl Trace {
-    const HEADER: &str = "d\tslice\tseconds\tlive_heap_mib\tstep_peak_heap_mib\trss_mib\thwm_mib";
+    const HEADER: &str = "d\tstep\tseconds\tlive_heap_mib\tstep_peak_heap_mib\trss_mib\thwm_mib";
 
     fn create(path: &std::path::Path) -> Result<Self> {
         use std::io::Write;
@@ -257,12 +258,12 @@ impl Trace {
     }
 
     /// Writes the row of the step that just ended and starts the next step's peak window.
-    fn row(&mut self, d: usize, slice: usize) -> Result<()> {
+    fn row(&mut self, d: usize, step: &dyn std::fmt::Display) -> Result<()> {
         use std::io::Write;
         let opt = |v: Option<f64>| v.map_or_else(|| "nan".to_string(), |m| format!("{m:.3}"));
         writeln!(
             self.out,
-            "{d}\t{slice}\t{:.3}\t{:.3}\t{:.3}\t{}\t{}",
+            "{d}\t{step}\t{:.3}\t{:.3}\t{:.3}\t{}\t{}",
             self.start.elapsed().as_secs_f64(),
             mib(crate::HEAP.live_bytes()),
             mib(crate::HEAP.peak_bytes()),
@@ -290,7 +291,7 @@ fn infer(
     let limit = args.max_slices.unwrap_or(usize::MAX);
     while s.slices_done() < limit && s.step() {
         if let Some(t) = trace.as_deref_mut() {
-            t.row(d, s.slices_done())?;
+            t.row(d, &s.steps_done())?;
             peak = peak.max(crate::HEAP.reset_peak());
         }
     }
@@ -300,7 +301,7 @@ fn infer(
             bail!("inference returned {} depths", depth.num_elements());
         }
         if let Some(t) = trace {
-            t.row(d, d)?;
+            t.row(d, &"end")?;
         }
     }
     Ok(peak.max(crate::HEAP.peak_bytes()))
@@ -394,14 +395,15 @@ mod tests {
         };
         // The D = 2 warm-up (2 slices, 2 ring flushes, the finish row), then D = 6 alike.
         let full = rows(None);
-        let slices: Vec<(&str, &str)> = full
+        let steps: Vec<(&str, &str)> = full
             .iter()
             .map(|r| (r[0].as_str(), r[1].as_str()))
             .collect();
-        let mut expected = vec![("2", "1"), ("2", "2"), ("2", "2"), ("2", "2"), ("2", "2")];
-        expected.extend([("6", "1"), ("6", "2"), ("6", "3"), ("6", "4"), ("6", "5")]);
-        expected.extend([("6", "6"), ("6", "6"), ("6", "6"), ("6", "6")]);
-        assert_eq!(slices, expected);
+        let mut expected = vec![("2", "1"), ("2", "2"), ("2", "3"), ("2", "4"), ("2", "end")];
+        let names = ["1", "2", "3", "4", "5", "6", "7", "8"];
+        expected.extend(names.iter().map(|k| ("6", *k)));
+        expected.push(("6", "end"));
+        assert_eq!(steps, expected);
         for r in &full {
             assert_eq!(r.len(), 7);
             let live: f64 = r[3].parse().unwrap();
