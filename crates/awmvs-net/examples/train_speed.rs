@@ -4,10 +4,11 @@
 //! `cargo run --release -p awmvs-net --example train_speed -- [width] [height] [depths] [views] [batch] [steps]`
 //! (default 40x32, D = 16, 3 views, batch 2, 10 steps; the first step is a warm-up and not timed).
 
-use awmvs_net::data::{CachedSource, DataError, SceneData, ValSplit, ViewData};
+#[path = "../tests/common/synthetic.rs"]
+mod synthetic;
+
+use awmvs_net::data::ValSplit;
 use awmvs_net::train::{Event, TrainConfig, TrainData, Trainer};
-use awmvs_synth::{SynthConfig, generate, scene_seed};
-use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
@@ -35,32 +36,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     cfg.steps_per_epoch = steps + 1;
     cfg.checkpoint_every = 0;
     cfg.curves = false;
-    let source = Arc::new(CachedSource::new(2, move |k| {
-        let s = generate(&SynthConfig {
-            seed: scene_seed(1, k),
-            num_views: v + 1,
-            width: w,
-            height: h,
-            ..SynthConfig::default()
-        })
-        .map_err(|e| DataError::Sample(e.to_string()))?;
-        Ok(SceneData {
-            name: format!("synthetic #{k}"),
-            views: (0..s.cameras.len())
-                .map(|i| ViewData {
-                    image: s.images[i].clone(),
-                    camera: s.cameras[i],
-                    depth: Some(s.depths[i].clone()),
-                    range: s.depth_ranges[i],
-                })
-                .collect(),
-            sources: s
-                .pairs
-                .iter()
-                .map(|p| p.iter().map(|x| x.0).collect())
-                .collect(),
-        })
-    }));
+    // Two scenes with one view more than a sample needs (the tests' synthetic scenes).
+    let source = synthetic::synthetic_source(2, v + 1, w, h, 1);
     let data = TrainData::from_source(source, ValSplit::None, &cfg)?;
     let dir = tempfile::tempdir()?;
     let mut trainer = Trainer::new(cfg, dir.path(), data, None)?;

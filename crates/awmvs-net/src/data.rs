@@ -72,6 +72,41 @@ pub struct SceneData {
     pub sources: Vec<Vec<usize>>,
 }
 
+impl SceneData {
+    /// A scene whose every view has GT depth (a synthetic one: `awmvs_synth::SynthScene`'s
+    /// fields), with pair lists of `(source, score)` best first; the scores are dropped.
+    pub fn with_gt(
+        name: String,
+        cameras: &[Camera],
+        images: Vec<RgbImage>,
+        depths: Vec<DepthMap>,
+        ranges: &[DepthRange],
+        pairs: &[Vec<(usize, f64)>],
+    ) -> Self {
+        let views = cameras
+            .iter()
+            .zip(images)
+            .zip(depths)
+            .zip(ranges)
+            .map(|(((camera, image), depth), range)| ViewData {
+                image,
+                camera: *camera,
+                depth: Some(depth),
+                range: *range,
+            })
+            .collect();
+        let sources = pairs
+            .iter()
+            .map(|p| p.iter().map(|(v, _)| *v).collect())
+            .collect();
+        Self {
+            name,
+            views,
+            sources,
+        }
+    }
+}
+
 /// How the depth range of a view is read from its `cam.txt` depth line.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RangeOptions {

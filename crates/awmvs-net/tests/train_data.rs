@@ -63,22 +63,14 @@ fn scene_data(s: &awmvs_synth::SynthScene) -> SceneData {
     let src = CachedSource::new(1, {
         let s = s.clone();
         move |_| {
-            Ok(SceneData {
-                name: "test".into(),
-                views: (0..s.cameras.len())
-                    .map(|i| awmvs_net::data::ViewData {
-                        image: s.images[i].clone(),
-                        camera: s.cameras[i],
-                        depth: Some(s.depths[i].clone()),
-                        range: s.depth_ranges[i],
-                    })
-                    .collect(),
-                sources: s
-                    .pairs
-                    .iter()
-                    .map(|p| p.iter().map(|(v, _)| *v).collect())
-                    .collect(),
-            })
+            Ok(SceneData::with_gt(
+                "test".into(),
+                &s.cameras,
+                s.images.clone(),
+                s.depths.clone(),
+                &s.depth_ranges,
+                &s.pairs,
+            ))
         }
     });
     (*src.scene(0).unwrap()).clone()

@@ -4,7 +4,7 @@
 use crate::progress;
 use anyhow::{Context, Result, bail};
 use awmvs_net::DeviceKind;
-use awmvs_net::data::{CachedSource, DataError, SceneData, SceneSource, ValSplit, ViewData};
+use awmvs_net::data::{CachedSource, DataError, SceneData, SceneSource, ValSplit};
 use awmvs_net::loss::LossKind;
 use awmvs_net::train::{
     DataConfig, Event, RunOutcome, Split, SyntheticData, TrainConfig, TrainData, Trainer,
@@ -171,29 +171,14 @@ fn synth_table(synth: &SynthConfig) -> Result<toml::Table> {
 
 /// A synthetic scene in the training format: every view has exact GT depth.
 pub fn scene_data(s: awmvs_synth::SynthScene, name: String) -> SceneData {
-    let views = s
-        .cameras
-        .iter()
-        .zip(s.images)
-        .zip(s.depths)
-        .zip(&s.depth_ranges)
-        .map(|(((camera, image), depth), range)| ViewData {
-            image,
-            camera: *camera,
-            depth: Some(depth),
-            range: *range,
-        })
-        .collect();
-    let sources = s
-        .pairs
-        .iter()
-        .map(|p| p.iter().map(|(v, _)| *v).collect())
-        .collect();
-    SceneData {
+    SceneData::with_gt(
         name,
-        views,
-        sources,
-    }
+        &s.cameras,
+        s.images,
+        s.depths,
+        &s.depth_ranges,
+        &s.pairs,
+    )
 }
 
 /// `num_scenes` synthetic scenes generated on first use (scene k from `scene_seed(seed, k)`).

@@ -1,7 +1,7 @@
 //! Synthetic training scenes for the training tests (awmvs-synth is a dev-dependency only).
 #![allow(dead_code)]
 
-use awmvs_net::data::{CachedSource, DataError, SceneData, SceneSource, ViewData};
+use awmvs_net::data::{CachedSource, DataError, SceneData, SceneSource};
 use awmvs_synth::{SynthConfig, generate, scene_seed};
 use std::sync::Arc;
 
@@ -22,21 +22,13 @@ pub fn synthetic_source(
             ..SynthConfig::default()
         };
         let s = generate(&cfg).map_err(|e| DataError::Sample(e.to_string()))?;
-        Ok(SceneData {
-            name: format!("synthetic #{k}"),
-            views: (0..s.cameras.len())
-                .map(|i| ViewData {
-                    image: s.images[i].clone(),
-                    camera: s.cameras[i],
-                    depth: Some(s.depths[i].clone()),
-                    range: s.depth_ranges[i],
-                })
-                .collect(),
-            sources: s
-                .pairs
-                .iter()
-                .map(|p| p.iter().map(|(v, _)| *v).collect())
-                .collect(),
-        })
+        Ok(SceneData::with_gt(
+            format!("synthetic #{k}"),
+            &s.cameras,
+            s.images,
+            s.depths,
+            &s.depth_ranges,
+            &s.pairs,
+        ))
     }))
 }
