@@ -119,6 +119,31 @@ fn synth_rejects_unknown_config_fields() {
 }
 
 #[test]
+fn demo_metric_thresholds_come_from_toml_and_flags_and_bad_ones_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(
+        tmp.path().join("m.toml"),
+        "tau_intervals = [1.0, 3.0]\nmax_dist = 4.0\n",
+    )
+    .unwrap();
+    let o = awmvs(
+        &["demo", "--out", "d", "--metrics-config", "m.toml"],
+        tmp.path(),
+    );
+    assert!(!o.status.success());
+    let err = text(&o);
+    assert!(err.contains("m.toml") && err.contains("max_dist"), "{err}");
+    // A non-positive threshold is refused before any work (nothing is synthesized).
+    let o = awmvs(
+        &["demo", "--out", "d", "--tau-intervals", "1,-2"],
+        tmp.path(),
+    );
+    assert!(!o.status.success());
+    assert!(text(&o).contains("tau"), "{}", text(&o));
+    assert!(!tmp.path().join("d/scene").exists());
+}
+
+#[test]
 fn demo_reconstructs_the_scene_onto_its_ground_truth() {
     let tmp = tempfile::tempdir().unwrap();
     // The demo's own defaults (7 views, 160x128, 48 planes, built-in weights).
@@ -142,6 +167,11 @@ fn demo_reconstructs_the_scene_onto_its_ground_truth() {
         summary.contains("network") && summary.contains("plane_sweep"),
         "{summary}"
     );
+    // The thresholds used are saved beside the outputs, in intervals.
+    let metrics: toml::Table =
+        toml::from_str(&std::fs::read_to_string(d.join("demo_metrics.toml")).unwrap()).unwrap();
+    assert_eq!(metrics["max_dist_intervals"].as_float(), Some(20.0));
+    assert!(summary.contains("F@2int"), "{summary}");
     // The fused cloud lies on the GT surface: DTU accuracy and completeness (mean distances)
     // within a few of the scene's depth intervals, against an interval of ≈0.025 and a scene
     // ≈5 units deep.

@@ -56,6 +56,96 @@ pub struct Args {
     /// Compute device: cpu, wgpu or cuda.
     #[arg(long, default_value = "cpu")]
     pub device: DeviceKind,
+    /// TOML with the metric thresholds ([`DemoMetrics`]' fields); the flags below override it.
+    /// The effective table is written to OUT/demo_metrics.toml.
+    #[arg(long)]
+    pub metrics_config: Option<PathBuf>,
+    /// Voxel size of the clouds before `eval points`, in depth intervals [default: 0.25].
+    #[arg(long)]
+    pub downsample_intervals: Option<f64>,
+    /// Distances beyond this are outliers in `eval points`, in depth intervals [default: 20].
+    #[arg(long)]
+    pub max_dist_intervals: Option<f64>,
+    /// F-score thresholds of `eval points`, in depth intervals [default: 1,2,5].
+    #[arg(long, value_delimiter = ',')]
+    pub tau_intervals: Option<Vec<f64>>,
+    /// Absolute depth-error thresholds of `eval depth`, in depth intervals [default: 1,2,4].
+    #[arg(long, value_delimiter = ',')]
+    pub depth_thresholds_intervals: Option<Vec<f64>>,
+}
+
+/// The demo's metric thresholds, in units of the scene's mean depth interval: a synthetic
+/// scene has no millimetres, and its interval plays the part of DTU's 2.5 mm plane spacing.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DemoMetrics {
+    /// Voxel size of both clouds before `eval points` (DTU: 0.2 mm, a tenth of its interval;
+    /// a quarter keeps the demo's clouds fast to score).
+    pub downsample_intervals: f64,
+    /// Distances beyond this are outliers (DTU: 20 mm, 8 intervals; a coarse 160x128 scene
+    /// needs more room).
+    pub max_dist_intervals: f64,
+    /// F-score thresholds (the summary's F column is the second).
+    pub tau_intervals: Vec<f64>,
+    /// Absolute depth-error thresholds of `eval depth`.
+    pub depth_thresholds_intervals: Vec<f64>,
+}
+
+impl Default for DemoMetrics {
+    fn default() -> Self {
+        Self {
+            downsample_intervals: 0.25,
+            max_dist_intervals: 20.0,
+            tau_intervals: vec![1.0, 2.0, 5.0],
+            depth_thresholds_intervals: vec![1.0, 2.0, 4.0],
+        }
+    }
+}
+
+impl DemoMetrics {
+    /// The file's values (or the defaults), with the flags that were given on top.
+    fn from_args(args: &Args) -> Result<Self> {
+        let mut m: DemoMetrics = super::eval::load_toml(args.metrics_config.as_deref())?;
+        if let Some(v) = args.downsample_intervals {
+            m.downsample_intervals = v;
+        }
+        if let Some(v) = args.max_dist_intervals {
+            m.max_dist_intervals = v;
+        }
+        if let Some(v) = &args.tau_intervals {
+            m.tau_intervals = v.clone();
+        }
+        if let Some(v) = &args.depth_thresholds_intervals {
+            m.depth_thresholds_intervals = v.clone();
+        }
+        Ok(m)
+    }
+
+    /// The point and depth metric settings for a scene whose interval is `unit`.
+    fn configs(&self, unit: f64, depth_num: usize) -> Result<(PointEvalConfig, DepthEvalConfig)> {
+        let point_cfg = PointEvalConfig {
+            downsample: self.downsample_intervals * unit,
+            max_dist: self.max_dist_intervals * unit,
+            tau: self.tau_intervals.iter().map(|t| t * unit).collect(),
+            ..PointEvalConfig::default()
+        };
+        point_cfg
+            .validate()
+            .context("in the demo's metric thresholds")?;
+        let depth_cfg = DepthEvalConfig {
+            abs_thresholds: self
+                .depth_thresholds_intervals
+                .iter()
+                .map(|t| t * unit)
+                .collect(),
+            depth_num,
+            ..DepthEvalConfig::default()
+        };
+        depth_cfg
+            .validate()
+            .context("in the demo's metric thresholds")?;
+        Ok((point_cfg, depth_cfg))
+    }
 }
 
 /// Depth and cloud metrics of one method on the demo scene.
@@ -68,6 +158,10 @@ struct Scores {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    let metrics = DemoMetrics::from_args(&args)?;
+    // Bad thresholds are refused before any work (the interval is positive, so a unit of 1
+    // checks the same signs).
+    metrics.configs(1.0, args.depth_num)?;
     let cfg = SynthConfig {
         num_views: args.views,
         width: args.width,
@@ -104,19 +198,11 @@ pub fn run(args: Args) -> Result<()> {
         .map(|r| (r.max() - r.min()) / (cfg.depth_num.max(2) - 1) as f64)
         .sum::<f64>()
         / synth.depth_ranges.len().max(1) as f64;
-    let point_cfg = PointEvalConfig {
-        downsample: 0.25 * unit,
-        max_dist: 20.0 * unit,
-        tau: vec![unit, 2.0 * unit, 5.0 * unit],
-        ..PointEvalConfig::default()
-    };
-    point_cfg.validate()?;
-    let depth_cfg = DepthEvalConfig {
-        abs_thresholds: vec![unit, 2.0 * unit, 4.0 * unit],
-        depth_num: args.depth_num,
-        ..DepthEvalConfig::default()
-    };
-    depth_cfg.validate()?;
+    let (point_cfg, depth_cfg) = metrics.configs(unit, args.depth_num)?;
+    let text = toml::to_string_pretty(&metrics)?;
+    awmvs_io::write_atomic(&args.out.join("demo_metrics.toml"), |w| {
+        w.write_all(text.as_bytes())
+    })?;
     let gt_cloud = awmvs_io::read_ply(&scene_dir.join("gt_points.ply"))?;
 
     let mut methods = vec![("network", DepthMethod::Network)];
@@ -167,6 +253,7 @@ pub fn run(args: Args) -> Result<()> {
         &args,
         &summary.to_string(),
         (unit, cfg.depth_num),
+        metrics.tau_intervals.get(1).copied(),
         &scores,
         &synth,
     );
@@ -190,10 +277,12 @@ fn report(
     args: &Args,
     scene_summary: &str,
     (unit, synth_planes): (f64, usize),
+    f_tau_intervals: Option<f64>,
     scores: &[Scores],
     synth: &awmvs_synth::SynthScene,
 ) -> String {
     let mut s = String::new();
+    let f_label = f_tau_intervals.map_or("F".to_string(), |t| format!("F@{t}int"));
     let _ = writeln!(s, "awmvs demo: {}", args.out.display());
     let _ = writeln!(s, "{scene_summary}");
     let _ = writeln!(
@@ -218,7 +307,7 @@ fn report(
         "accuracy",
         "complete",
         "overall",
-        "F@2int"
+        f_label
     );
     for m in scores {
         let d = &m.depth.overall;
@@ -261,8 +350,9 @@ fn report(
     }
     let _ = writeln!(
         s,
-        "\naccuracy/completeness/overall: DTU protocol, mean distances in intervals; F@2int: \
-         F-score at 2 intervals. Depth maps: all GT-valid pixels, before filtering."
+        "\naccuracy/completeness/overall: DTU protocol, mean distances in intervals; {f_label}: \
+         F-score at the second threshold of demo_metrics.toml. Depth maps: all GT-valid pixels, \
+         before filtering."
     );
     for m in scores {
         let _ = writeln!(

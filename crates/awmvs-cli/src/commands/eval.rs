@@ -104,7 +104,8 @@ pub fn run(args: Args) -> Result<()> {
     }
 }
 
-fn load_toml<T: DeserializeOwned + Default>(path: Option<&Path>) -> Result<T> {
+/// `T` from a TOML file (unknown fields rejected by `T`), or `T::default()` without one.
+pub fn load_toml<T: DeserializeOwned + Default>(path: Option<&Path>) -> Result<T> {
     let Some(path) = path else {
         return Ok(T::default());
     };
