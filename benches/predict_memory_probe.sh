@@ -15,7 +15,8 @@
 #
 # Environment: AWMVS (binary, default target/release/awmvs), DEPTHS ("128 512"), MAX_SLICES (40;
 # empty for whole sweeps), THREADS (RAYON_NUM_THREADS per run, default 1), PARALLEL (1: run the
-# D's at the same time, default 1), WIDTH x HEIGHT (1600 x 1200), OUT (a temporary folder).
+# D's at the same time, default 1), WIDTH x HEIGHT (1600 x 1200), OUT (a temporary folder),
+# SUMMARY_ONLY (1: only summarise the traces already in OUT).
 set -euo pipefail
 AWMVS=${AWMVS:-target/release/awmvs}
 DEPTHS=${DEPTHS:-"128 512"}
@@ -29,13 +30,14 @@ mkdir -p "$OUT"
 limit=()
 [ -n "$MAX_SLICES" ] && limit=(--max-slices "$MAX_SLICES")
 pids=()
-for d in $DEPTHS; do
+[ "${SUMMARY_ONLY:-0}" = 1 ] && DO_RUN="" || DO_RUN=$DEPTHS
+for d in $DO_RUN; do
   RAYON_NUM_THREADS=$THREADS "$AWMVS" -q bench net-case --kind infer --width "$WIDTH" --height "$HEIGHT" \
     --views 3 --depths "$d" "${limit[@]}" --trace "$OUT/trace_$d.tsv" > "$OUT/case_$d.json" &
   pids+=($!)
   [ "$PARALLEL" = 1 ] || wait "${pids[-1]}"
 done
-wait "${pids[@]}"
+[ ${#pids[@]} -eq 0 ] || wait "${pids[@]}"
 echo "traces in $OUT"
 printf '%-6s %6s %22s %22s %12s %12s\n' D rows "live heap MiB (≥4)" "step peak MiB (≥4)" "peak heap" "VmHWM MiB"
 for d in $DEPTHS; do
