@@ -48,6 +48,26 @@ enum Command {
     Train(commands::train::Args),
     /// Loss and offset ablation (paper Tables 3 and 4): train variants over seeds, evaluate, report.
     Ablate(commands::ablate::Args),
+    /// Write a rerun recording (.rrd) of a result folder: cameras, images, depth and confidence
+    /// maps, the fused cloud (`viz` feature; open it with `rerun FILE.rrd`).
+    ///
+    /// OUT is what `awmvs predict`, `fuse` or `reconstruct` wrote (depth/%08d.pfm,
+    /// confidence/%08d.pfm, cams/%08d_cam.txt, images/%08d.png, points.ply, predict.toml,
+    /// fusion.toml; a scene folder with only cams/ and images/ works too), or a folder of such
+    /// folders as `awmvs demo` writes: network/ and plane_sweep/ are logged side by side under
+    /// world/network/ and world/plane_sweep/ (the demo's scene/, its ground truth, is skipped).
+    /// Missing parts (no points.ply yet, no images) are skipped with a warning.
+    ///
+    /// Entities: world/cams/<id> (camera pose, world from camera, and pinhole intrinsics),
+    /// world/cams/<id>/image, world/cams/<id>/depth (depth image, 1 = one scene unit, shown in 3D
+    /// too), world/cams/<id>/confidence (grey, 0..1), world/points (the fused cloud, coloured) and
+    /// the configs under config/. Everything is static (no timeline).
+    ///
+    /// The recording goes to a temporary file next to FILE, renamed when complete. Open it with
+    /// `rerun FILE.rrd`: the rerun viewer 0.36 is installed separately (`cargo install
+    /// rerun-cli@0.36.3 --locked` or `pip install rerun-sdk==0.36.3`).
+    #[cfg(feature = "viz")]
+    Viz(commands::viz::Args),
 }
 
 fn init_logging(verbose: u8, quiet: bool) {
@@ -81,6 +101,8 @@ fn main() -> std::process::ExitCode {
         Command::Bench(args) => commands::bench::run(args),
         Command::Train(args) => commands::train::run(args),
         Command::Ablate(args) => commands::ablate::run(args),
+        #[cfg(feature = "viz")]
+        Command::Viz(args) => commands::viz::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

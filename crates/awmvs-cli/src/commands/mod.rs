@@ -11,3 +11,5 @@ pub mod predict;
 pub mod reconstruct;
 pub mod synth;
 pub mod train;
+#[cfg(feature = "viz")]
+pub mod viz;

@@ -1,0 +1,282 @@
+//! `awmvs viz` end to end (feature `viz`): a tiny synthetic scene, the plane-sweep baseline
+//! and fusion, then the recording decoded back with rerun's own decoder.
+#![cfg(feature = "viz")]
+
+mod common;
+use common::{awmvs, check, text};
+
+use rerun::external::re_log_encoding::DecoderApp;
+use rerun::log::{Chunk, LogMsg};
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+const VIEWS: usize = 4;
+
+/// `s/`: a synthetic scene; `p/`: plane-sweep depth and confidence maps fused into a cloud.
+fn result_folder(dir: &Path) {
+    check(&awmvs(
+        &[
+            "synth", "--out", "s", "--views", "4", "--width", "48", "--height", "40", "--seed", "3",
+        ],
+        dir,
+    ));
+    predict(dir, "p");
+    check(&awmvs(&["fuse", "p"], dir));
+}
+
+fn predict(dir: &Path, out: &str) {
+    check(&awmvs(
+        &[
+            "predict",
+            "s",
+            "--out",
+            out,
+            "--method",
+            "plane-sweep",
+            "--views",
+            "3",
+            "--depth-num",
+            "16",
+        ],
+        dir,
+    ));
+}
+
+/// What a recording holds, per entity path (without the leading `/`).
+#[derive(Debug, Default)]
+struct Entity {
+    /// Component identifiers, e.g. `Points3D:positions`.
+    components: BTreeSet<String>,
+    chunks: Vec<Chunk>,
+}
+
+fn decode(rrd: &Path) -> BTreeMap<String, Entity> {
+    let file = std::fs::File::open(rrd).unwrap();
+    let messages = DecoderApp::decode_eager(std::io::BufReader::new(file)).unwrap();
+    let mut entities: BTreeMap<String, Entity> = BTreeMap::new();
+    let mut store_infos = 0;
+    for msg in messages {
+        match msg.unwrap() {
+            LogMsg::SetStoreInfo(info) => {
+                assert_eq!(info.info.application_id().as_str(), "awmvs");
+                store_infos += 1;
+            }
+            LogMsg::ArrowMsg(_, arrow) => {
+                let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
+                let path = chunk.entity_path().to_string();
+                let e = entities
+                    .entry(path.trim_start_matches('/').to_string())
+                    .or_default();
+                e.components
+                    .extend(chunk.components().keys().map(|c| c.to_string()));
+                e.chunks.push(chunk);
+            }
+            LogMsg::BlueprintActivationCommand(_) => {}
+        }
+    }
+    assert_eq!(store_infos, 1);
+    entities
+}
+
+/// Instances of `component` over all chunks of an entity.
+fn count(e: &Entity, component: rerun::ComponentIdentifier) -> usize {
+    e.chunks
+        .iter()
+        .filter_map(|c| c.raw_component_array(component))
+        .map(|a| a.len())
+        .sum()
+}
+
+fn has(entities: &BTreeMap<String, Entity>, path: &str, component: &str) -> bool {
+    entities
+        .get(path)
+        .is_some_and(|e| e.components.contains(component))
+}
+
+#[test]
+fn viz_logs_cameras_images_depth_confidence_and_the_cloud() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    result_folder(dir);
+    let o = awmvs(&["viz", "p", "--rrd", "out/p.rrd"], dir);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(t.contains("wrote") && t.contains("rerun out/p.rrd"), "{t}");
+    let rrd = dir.join("out/p.rrd");
+    // Nothing but the recording (its temporary file was renamed).
+    let names: Vec<_> = std::fs::read_dir(dir.join("out")).unwrap().collect();
+    assert_eq!(names.len(), 1, "{names:?}");
+
+    let entities = decode(&rrd);
+    let cams: BTreeSet<&str> = entities
+        .keys()
+        .filter_map(|p| p.strip_prefix("world/cams/"))
+        .filter(|p| !p.contains('/'))
+        .collect();
+    let want: BTreeSet<String> = (0..VIEWS).map(|v| v.to_string()).collect();
+    assert_eq!(
+        cams,
+        want.iter().map(String::as_str).collect::<BTreeSet<_>>()
+    );
+    for v in 0..VIEWS {
+        let cam = format!("world/cams/{v}");
+        for c in [
+            "Transform3D:translation",
+            "Transform3D:mat3x3",
+            "Pinhole:image_from_camera",
+            "Pinhole:resolution",
+            "Pinhole:camera_xyz",
+        ] {
+            assert!(has(&entities, &cam, c), "{cam} lacks {c}: {entities:?}");
+        }
+        assert!(has(&entities, &format!("{cam}/image"), "Image:buffer"));
+        assert!(has(&entities, &format!("{cam}/depth"), "DepthImage:buffer"));
+        assert!(has(&entities, &format!("{cam}/depth"), "DepthImage:meter"));
+        assert!(has(&entities, &format!("{cam}/confidence"), "Image:buffer"));
+
+        // The pose is world from camera: its translation is the camera centre.
+        let camera = awmvs_io::read_cam(
+            &dir.join(format!("p/cams/{v:08}_cam.txt")),
+            awmvs_io::CamFormat::Mvsnet,
+        )
+        .unwrap()
+        .camera;
+        let e = &entities[&cam];
+        let t: Vec<rerun::components::Translation3D> = e
+            .chunks
+            .iter()
+            .flat_map(|c| {
+                c.iter_component::<rerun::components::Translation3D>(
+                    rerun::Transform3D::descriptor_translation().component,
+                )
+                .flat_map(|row| row.to_vec())
+                .collect::<Vec<_>>()
+            })
+            .collect();
+        assert_eq!(t.len(), 1, "{cam}");
+        let centre = camera.center();
+        let got = t[0].0;
+        for (g, w) in [got.x(), got.y(), got.z()]
+            .into_iter()
+            .zip([centre.x, centre.y, centre.z])
+        {
+            assert!(
+                (f64::from(g) - w).abs() < 1e-4,
+                "{cam}: {got:?} vs {centre:?}"
+            );
+        }
+        // The pinhole has the depth map's resolution.
+        let depth = awmvs_io::read_depth_pfm(&dir.join(format!("p/depth/{v:08}.pfm"))).unwrap();
+        let res: Vec<rerun::components::Resolution> = e
+            .chunks
+            .iter()
+            .flat_map(|c| {
+                c.iter_component::<rerun::components::Resolution>(
+                    rerun::Pinhole::descriptor_resolution().component,
+                )
+                .flat_map(|row| row.to_vec())
+                .collect::<Vec<_>>()
+            })
+            .collect();
+        assert_eq!(res.len(), 1);
+        assert_eq!(
+            (res[0].0.x(), res[0].0.y()),
+            (depth.width() as f32, depth.height() as f32)
+        );
+    }
+
+    // The cloud: as many positions and colours as points.ply has vertices.
+    let cloud = awmvs_io::read_ply(&dir.join("p/points.ply")).unwrap();
+    assert!(!cloud.is_empty());
+    let points = &entities["world/points"];
+    assert_eq!(
+        count(points, rerun::Points3D::descriptor_positions().component),
+        cloud.len()
+    );
+    assert_eq!(
+        count(points, rerun::Points3D::descriptor_colors().component),
+        cloud.len()
+    );
+    assert!(has(&entities, "config/predict", "TextDocument:text"));
+    assert!(has(&entities, "config/fusion", "TextDocument:text"));
+
+    // The stream header's magic (rerun's current RRD version) and the reported size.
+    let bytes = std::fs::read(&rrd).unwrap();
+    assert_eq!(&bytes[..4], b"RRF2", "rrd magic");
+    assert!(
+        t.contains(&format!("{:.1} MB", bytes.len() as f64 / 1e6)),
+        "{t}"
+    );
+}
+
+#[test]
+fn viz_skips_missing_parts_with_warnings_and_logs_demo_folders_side_by_side() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    result_folder(dir);
+    // A demo-like folder: network/ fused, plane_sweep/ predicted but not fused, scene/ skipped.
+    std::fs::create_dir(dir.join("demo")).unwrap();
+    std::fs::rename(dir.join("p"), dir.join("demo/network")).unwrap();
+    predict(dir, "demo/plane_sweep");
+    std::fs::remove_dir_all(dir.join("demo/plane_sweep/images")).unwrap();
+    std::fs::rename(dir.join("s"), dir.join("demo/scene")).unwrap();
+    std::fs::write(dir.join("demo/summary.txt"), "awmvs demo: test\n").unwrap();
+
+    let o = awmvs(&["viz", "demo", "--rrd", "demo.rrd"], dir);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(
+        t.contains("no fused cloud") && t.contains("awmvs fuse"),
+        "{t}"
+    );
+    assert!(t.contains("no image in") && t.contains("images"), "{t}");
+    let entities = decode(&dir.join("demo.rrd"));
+    for v in 0..VIEWS {
+        assert!(has(
+            &entities,
+            &format!("world/network/cams/{v}/image"),
+            "Image:buffer"
+        ));
+        assert!(has(
+            &entities,
+            &format!("world/plane_sweep/cams/{v}/depth"),
+            "DepthImage:buffer"
+        ));
+        assert!(!entities.contains_key(&format!("world/plane_sweep/cams/{v}/image")));
+    }
+    assert!(has(&entities, "world/network/points", "Points3D:positions"));
+    assert!(!entities.contains_key("world/plane_sweep/points"));
+    assert!(
+        !entities.keys().any(|p| p.contains("scene")),
+        "{entities:?}"
+    );
+    assert!(has(&entities, "config/summary", "TextDocument:text"));
+    assert!(has(&entities, "config/network/fusion", "TextDocument:text"));
+}
+
+#[test]
+fn viz_errors_name_the_folder_and_what_was_expected() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    std::fs::create_dir_all(dir.join("empty/sub")).unwrap();
+    let o = awmvs(&["viz", "empty", "--rrd", "x.rrd"], dir);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("nothing to show in empty")
+            && err.contains("depth/%08d.pfm")
+            && err.contains("points.ply"),
+        "{err}"
+    );
+    let o = awmvs(&["viz", "missing", "--rrd", "x.rrd"], dir);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("missing is not a folder"), "{err}");
+    // Nothing written, not even a temporary file.
+    let mut names: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["empty"]);
+}
