@@ -5,6 +5,7 @@
 mod common;
 use common::{awmvs, check, text};
 
+use rerun::StoreKind;
 use rerun::external::re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, LogMsg};
 use std::collections::{BTreeMap, BTreeSet};
@@ -50,32 +51,50 @@ struct Entity {
     chunks: Vec<Chunk>,
 }
 
-fn decode(rrd: &Path) -> BTreeMap<String, Entity> {
+/// The recording's entities, and the entity paths of the viewer layout (blueprint) sent with it.
+fn decode(rrd: &Path) -> (BTreeMap<String, Entity>, BTreeSet<String>) {
     let file = std::fs::File::open(rrd).unwrap();
     let messages = DecoderApp::decode_eager(std::io::BufReader::new(file)).unwrap();
     let mut entities: BTreeMap<String, Entity> = BTreeMap::new();
-    let mut store_infos = 0;
+    let mut layout = BTreeSet::new();
+    let mut stores = Vec::new();
+    let mut activations = 0;
     for msg in messages {
         match msg.unwrap() {
             LogMsg::SetStoreInfo(info) => {
                 assert_eq!(info.info.application_id().as_str(), "awmvs");
-                store_infos += 1;
+                stores.push(info.info.store_id.clone());
             }
-            LogMsg::ArrowMsg(_, arrow) => {
+            LogMsg::ArrowMsg(store, arrow) => {
                 let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
                 let path = chunk.entity_path().to_string();
-                let e = entities
-                    .entry(path.trim_start_matches('/').to_string())
-                    .or_default();
+                let path = path.trim_start_matches('/').to_string();
+                if store.kind() == StoreKind::Blueprint {
+                    layout.insert(path);
+                    continue;
+                }
+                let e = entities.entry(path).or_default();
                 e.components
                     .extend(chunk.components().keys().map(|c| c.to_string()));
                 e.chunks.push(chunk);
             }
-            LogMsg::BlueprintActivationCommand(_) => {}
+            LogMsg::BlueprintActivationCommand(_) => activations += 1,
         }
     }
-    assert_eq!(store_infos, 1);
-    entities
+    // One recording and its layout (rerun's blueprint builder announces its store twice).
+    stores.dedup();
+    let kinds: Vec<StoreKind> = stores.iter().map(|s| s.kind()).collect();
+    assert_eq!(kinds, [StoreKind::Recording, StoreKind::Blueprint]);
+    assert_eq!(activations, 1);
+    (entities, layout)
+}
+
+/// The views of a blueprint (`view/<uuid>` entities).
+fn layout_views(layout: &BTreeSet<String>) -> usize {
+    layout
+        .iter()
+        .filter(|p| p.strip_prefix("view/").is_some_and(|id| !id.contains('/')))
+        .count()
 }
 
 /// Instances of `component` over all chunks of an entity.
@@ -85,6 +104,21 @@ fn count(e: &Entity, component: rerun::ComponentIdentifier) -> usize {
         .filter_map(|c| c.raw_component_array(component))
         .map(|a| a.len())
         .sum()
+}
+
+/// Every value of `component` over all chunks of an entity.
+fn values<C: rerun::Component + Clone>(
+    e: &Entity,
+    component: rerun::ComponentIdentifier,
+) -> Vec<C> {
+    e.chunks
+        .iter()
+        .flat_map(|c| {
+            c.iter_component::<C>(component)
+                .flat_map(|row| row.to_vec())
+                .collect::<Vec<_>>()
+        })
+        .collect()
 }
 
 fn has(entities: &BTreeMap<String, Entity>, path: &str, component: &str) -> bool {
@@ -107,7 +141,9 @@ fn viz_logs_cameras_images_depth_confidence_and_the_cloud() {
     let names: Vec<_> = std::fs::read_dir(dir.join("out")).unwrap().collect();
     assert_eq!(names.len(), 1, "{names:?}");
 
-    let entities = decode(&rrd);
+    let (entities, layout) = decode(&rrd);
+    // The layout: one 3D view, an image, depth and confidence tab per view, two configs.
+    assert_eq!(layout_views(&layout), 1 + 3 * VIEWS + 2, "{layout:?}");
     let cams: BTreeSet<&str> = entities
         .keys()
         .filter_map(|p| p.strip_prefix("world/cams/"))
@@ -142,47 +178,57 @@ fn viz_logs_cameras_images_depth_confidence_and_the_cloud() {
         .unwrap()
         .camera;
         let e = &entities[&cam];
-        let t: Vec<rerun::components::Translation3D> = e
-            .chunks
-            .iter()
-            .flat_map(|c| {
-                c.iter_component::<rerun::components::Translation3D>(
-                    rerun::Transform3D::descriptor_translation().component,
-                )
-                .flat_map(|row| row.to_vec())
-                .collect::<Vec<_>>()
-            })
-            .collect();
-        assert_eq!(t.len(), 1, "{cam}");
-        let centre = camera.center();
-        let got = t[0].0;
-        for (g, w) in [got.x(), got.y(), got.z()]
-            .into_iter()
-            .zip([centre.x, centre.y, centre.z])
-        {
+        let near = |got: f32, want: f64, what: &str| {
             assert!(
-                (f64::from(g) - w).abs() < 1e-4,
-                "{cam}: {got:?} vs {centre:?}"
+                (f64::from(got) - want).abs() < 1e-4,
+                "{cam} {what}: {got} vs {want}"
             );
+        };
+        // The pose is world from camera: rotation Rᵀ, translation the camera centre.
+        let t: Vec<rerun::components::Translation3D> =
+            values(e, rerun::Transform3D::descriptor_translation().component);
+        let m: Vec<rerun::components::TransformMat3x3> =
+            values(e, rerun::Transform3D::descriptor_mat3x3().component);
+        assert_eq!((t.len(), m.len()), (1, 1), "{cam}");
+        let c = camera.center();
+        for (got, want) in [t[0].0.x(), t[0].0.y(), t[0].0.z()]
+            .into_iter()
+            .zip([c.x, c.y, c.z])
+        {
+            near(got, want, "centre");
         }
-        // The pinhole has the depth map's resolution.
+        let r = camera.extrinsic_rows();
+        for i in 0..3 {
+            for j in 0..3 {
+                near(m[0].0.get(i, j), r[j][i], "rotation");
+            }
+        }
+        // The pinhole: K with the principal point moved half a pixel (rerun puts pixel corners
+        // at integers), and the depth map's resolution.
+        let k = camera.k_rows();
+        let p: Vec<rerun::components::PinholeProjection> =
+            values(e, rerun::Pinhole::descriptor_image_from_camera().component);
+        assert_eq!(p.len(), 1);
+        for (i, j, shift) in [
+            (0, 0, 0.0),
+            (1, 1, 0.0),
+            (0, 2, 0.5),
+            (1, 2, 0.5),
+            (2, 2, 0.0),
+        ] {
+            near(p[0].0.get(i, j), k[i][j] + shift, "K");
+        }
         let depth = awmvs_io::read_depth_pfm(&dir.join(format!("p/depth/{v:08}.pfm"))).unwrap();
-        let res: Vec<rerun::components::Resolution> = e
-            .chunks
-            .iter()
-            .flat_map(|c| {
-                c.iter_component::<rerun::components::Resolution>(
-                    rerun::Pinhole::descriptor_resolution().component,
-                )
-                .flat_map(|row| row.to_vec())
-                .collect::<Vec<_>>()
-            })
-            .collect();
+        let res: Vec<rerun::components::Resolution> =
+            values(e, rerun::Pinhole::descriptor_resolution().component);
         assert_eq!(res.len(), 1);
         assert_eq!(
             (res[0].0.x(), res[0].0.y()),
             (depth.width() as f32, depth.height() as f32)
         );
+        let xyz: Vec<rerun::components::ViewCoordinates> =
+            values(e, rerun::Pinhole::descriptor_camera_xyz().component);
+        assert_eq!(xyz, [rerun::components::ViewCoordinates::RDF]);
     }
 
     // The cloud: as many positions and colours as points.ply has vertices.
@@ -230,7 +276,14 @@ fn viz_skips_missing_parts_with_warnings_and_logs_demo_folders_side_by_side() {
         "{t}"
     );
     assert!(t.contains("no image in") && t.contains("images"), "{t}");
-    let entities = decode(&dir.join("demo.rrd"));
+    let (entities, layout) = decode(&dir.join("demo.rrd"));
+    // 3D; images of network/ only; depth and confidence of both; three configs (plane_sweep/
+    // was not fused: no fusion.toml) and the summary.
+    assert_eq!(
+        layout_views(&layout),
+        1 + 3 * VIEWS + 2 * VIEWS + 4,
+        "{layout:?}"
+    );
     for v in 0..VIEWS {
         assert!(has(
             &entities,

@@ -19,6 +19,10 @@ use awmvs_core::{Camera, DepthMap, Grid, RgbImage};
 use awmvs_fusion::layout::{cam_path, confidence_path, depth_path, image_paths, points_path};
 use awmvs_io::{CamFormat, DepthLine, read_cam, read_depth_pfm, read_ply, read_rgb8};
 use indicatif::ProgressBar;
+use rerun::blueprint::{
+    Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial2DView, Spatial3DView, Tabs,
+    TextDocumentView, Vertical,
+};
 use rerun::external::re_build_info::CrateVersion;
 use rerun::external::re_log_encoding::{Encoder, EncodingOptions};
 use rerun::log::LogMsg;
@@ -74,20 +78,21 @@ pub fn run(args: Args) -> Result<()> {
     .context("starting the rerun recording")?;
 
     let pb = progress::bar(steps as u64, "viz");
-    let mut totals = Totals::default();
+    let mut logged = Logged::default();
     for folder in &folders {
-        let t = log_folder(&rec, folder, &pb)?;
-        totals.views += t.views;
-        totals.depths += t.depths;
-        totals.points += t.points;
+        log_folder(&rec, folder, &pb, &mut logged)?;
     }
     if folders.len() > 1 {
         let summary = args.out.join("summary.txt");
         if summary.is_file() {
-            log_text(&rec, &["config", "summary"], &summary)?;
+            log_text(&rec, &["config", "summary"], &summary, &mut logged)?;
         }
     }
     pb.finish_and_clear();
+    logged
+        .blueprint()
+        .send(&rec, BlueprintActivation::default())
+        .context("sending the viewer layout")?;
     rec.flush_blocking()
         .map_err(|e| anyhow::anyhow!("writing {}: {e}", args.rrd.display()))?;
     // Hands our sink back (the stream gets an in-memory one) so nothing more reaches the file.
@@ -97,9 +102,9 @@ pub fn run(args: Args) -> Result<()> {
     println!(
         "wrote {} ({} views, {} depth maps, {} points; {:.1} MB) in {:.1} s; open it with `rerun {}`",
         args.rrd.display(),
-        totals.views,
-        totals.depths,
-        totals.points,
+        logged.views.len(),
+        logged.views.iter().filter(|v| v.depth).count(),
+        logged.points,
         bytes as f64 / 1e6,
         start.elapsed().as_secs_f64(),
         args.rrd.display()
@@ -169,6 +174,8 @@ fn ids_in(dir: &Path, suffix: &str) -> Result<BTreeSet<usize>> {
 #[derive(Debug)]
 struct Folder {
     dir: PathBuf,
+    /// The sub-folder's name in a demo folder, shown in the viewer's tab titles.
+    name: Option<String>,
     /// Entity path parts of its spatial data: `["world"]` or `["world", name]`.
     prefix: Vec<String>,
     /// Entity path parts of its text documents: `["config"]` or `["config", name]`.
@@ -190,6 +197,7 @@ fn find_folders(out: &Path) -> Result<Vec<Folder>> {
     if !contents.is_empty() {
         return Ok(vec![Folder {
             dir: out.to_path_buf(),
+            name: None,
             prefix: vec!["world".into()],
             config: vec!["config".into()],
             contents,
@@ -217,6 +225,7 @@ fn find_folders(out: &Path) -> Result<Vec<Folder>> {
         if contents.has_results() {
             folders.push(Folder {
                 dir,
+                name: Some(name.clone()),
                 prefix: vec!["world".into(), name.clone()],
                 config: vec!["config".into(), name],
                 contents,
@@ -234,12 +243,81 @@ fn find_folders(out: &Path) -> Result<Vec<Folder>> {
     Ok(folders)
 }
 
-/// Counts of what was logged.
+/// What was logged: for the summary line and the viewer layout.
 #[derive(Debug, Default)]
-struct Totals {
-    views: usize,
-    depths: usize,
+struct Logged {
+    views: Vec<LoggedView>,
+    /// Text documents: entity path and tab title.
+    texts: Vec<(EntityPath, String)>,
     points: usize,
+}
+
+#[derive(Debug)]
+struct LoggedView {
+    /// The pinhole entity (`<prefix>/cams/<id>`).
+    entity: EntityPath,
+    /// Tab title: the view id, after the folder name in a demo folder.
+    label: String,
+    image: bool,
+    depth: bool,
+    confidence: bool,
+}
+
+impl Logged {
+    /// The viewer layout: the 3D scene (cameras, their images, the fused clouds) on the left; on
+    /// the right one row of tabs (one per view) for the images, one for the depth maps, one for
+    /// the confidence maps and one for the configs. Without it the viewer puts each of the three pictures of every view in a
+    /// grid cell of its own and the 3D view gets a small fraction of the window.
+    fn blueprint(&self) -> Blueprint {
+        let tabs = |child: &str, has: &dyn Fn(&LoggedView) -> bool| -> Vec<ContainerLike> {
+            self.views
+                .iter()
+                .filter(|v| has(v))
+                .map(|v| {
+                    Spatial2DView::new(format!("{child} {}", v.label))
+                        .with_origin(v.entity.clone())
+                        .with_contents([format!("$origin/{child}")])
+                        .into()
+                })
+                .collect()
+        };
+        let mut rows: Vec<ContainerLike> = [
+            ("images", tabs("image", &|v| v.image)),
+            ("depth maps", tabs("depth", &|v| v.depth)),
+            ("confidence", tabs("confidence", &|v| v.confidence)),
+        ]
+        .into_iter()
+        .filter(|(_, views)| !views.is_empty())
+        .map(|(name, views)| Tabs::new(views).with_name(name).into())
+        .collect();
+        if !self.texts.is_empty() {
+            let docs = self.texts.iter().map(|(path, title)| {
+                TextDocumentView::new(title.clone())
+                    .with_origin(path.clone())
+                    .into()
+            });
+            rows.push(Tabs::new(docs).with_name("configs").into());
+        }
+        // The depth maps, back-projected by the viewer, would bury the fused cloud (and the
+        // confidence would cover the image on each camera's image plane): in 3D they are left
+        // out, the viewer adds them back on request.
+        let mut contents = vec!["+ $origin/**".to_string()];
+        for v in &self.views {
+            for child in ["depth", "confidence"] {
+                contents.push(format!("- {}/{child}", v.entity));
+            }
+        }
+        let scene: ContainerLike = Spatial3DView::new("3D")
+            .with_origin("world")
+            .with_contents(contents)
+            .into();
+        if rows.is_empty() {
+            return Blueprint::new(scene);
+        }
+        Blueprint::new(
+            Horizontal::new([scene, Vertical::new(rows).into()]).with_column_shares([3.0, 2.0]),
+        )
+    }
 }
 
 /// An entity path from unescaped parts (folder names may hold any character).
@@ -272,10 +350,14 @@ fn warn_missing(pb: &ProgressBar, what: &str, ids: &[usize], all: usize, place: 
     pb.suspend(|| tracing::warn!("{message}"));
 }
 
-fn log_folder(rec: &RecordingStream, folder: &Folder, pb: &ProgressBar) -> Result<Totals> {
+fn log_folder(
+    rec: &RecordingStream,
+    folder: &Folder,
+    pb: &ProgressBar,
+    logged: &mut Logged,
+) -> Result<()> {
     let dir = &folder.dir;
     let prefix: Vec<&str> = folder.prefix.iter().map(String::as_str).collect();
-    let mut totals = Totals::default();
     let mut missing = Missing::default();
     let ids = folder.contents.view_ids();
     for &id in &ids {
@@ -283,11 +365,11 @@ fn log_folder(rec: &RecordingStream, folder: &Folder, pb: &ProgressBar) -> Resul
         let id_text = id.to_string();
         let mut cam_entity = prefix.clone();
         cam_entity.extend(["cams", id_text.as_str()]);
-        if log_view(rec, dir, id, &cam_entity, &mut missing, pb)? {
-            totals.views += 1;
-            if !missing.depth.contains(&id) {
-                totals.depths += 1;
+        if let Some(mut view) = log_view(rec, dir, id, &cam_entity, &mut missing, pb)? {
+            if let Some(name) = &folder.name {
+                view.label = format!("{name} {}", view.label);
             }
+            logged.views.push(view);
         }
         pb.inc(1);
     }
@@ -310,7 +392,7 @@ fn log_folder(rec: &RecordingStream, folder: &Folder, pb: &ProgressBar) -> Resul
     let ply = points_path(dir);
     if folder.contents.points {
         pb.set_message(ply.display().to_string());
-        totals.points = log_points(rec, &ply, &[prefix.as_slice(), &["points"]].concat())?;
+        logged.points += log_points(rec, &ply, &[prefix.as_slice(), &["points"]].concat())?;
         pb.inc(1);
     } else {
         let hint = if folder.contents.depth_ids.is_empty() {
@@ -327,13 +409,13 @@ fn log_folder(rec: &RecordingStream, folder: &Folder, pb: &ProgressBar) -> Resul
     for (file, name) in [("predict.toml", "predict"), ("fusion.toml", "fusion")] {
         let path = dir.join(file);
         if path.is_file() {
-            log_text(rec, &[config.as_slice(), &[name]].concat(), &path)?;
+            log_text(rec, &[config.as_slice(), &[name]].concat(), &path, logged)?;
         }
     }
-    Ok(totals)
+    Ok(())
 }
 
-/// Logs one view under `cam_entity`; false (with a warning) when it has no camera to place it.
+/// Logs one view under `cam_entity`; `None` (with a warning) when it has no camera to place it.
 fn log_view(
     rec: &RecordingStream,
     dir: &Path,
@@ -341,7 +423,7 @@ fn log_view(
     cam_entity: &[&str],
     missing: &mut Missing,
     pb: &ProgressBar,
-) -> Result<bool> {
+) -> Result<Option<LoggedView>> {
     let cpath = cam_path(dir, id);
     if !cpath.is_file() {
         pb.suspend(|| {
@@ -350,7 +432,7 @@ fn log_view(
                 cpath.display()
             );
         });
-        return Ok(false);
+        return Ok(None);
     }
     let cam = read_cam(&cpath, CamFormat::Mvsnet)
         .with_context(|| format!("reading the camera of view {id}"))?;
@@ -389,10 +471,16 @@ fn log_view(
         confidence = None;
     }
 
-    let cam_path_entity = entity(cam_entity);
+    let view = LoggedView {
+        entity: entity(cam_entity),
+        label: id.to_string(),
+        image: image.is_some(),
+        depth: depth.is_some(),
+        confidence: confidence.is_some(),
+    };
     let (transform, pinhole) = camera_archetypes(&cam.camera, size);
-    rec.log_static(cam_path_entity.clone(), &transform)?;
-    rec.log_static(cam_path_entity, &pinhole)?;
+    rec.log_static(view.entity.clone(), &transform)?;
+    rec.log_static(view.entity.clone(), &pinhole)?;
     let child = |name: &str| entity(&[cam_entity, &[name]].concat());
     match image {
         Some(img) => rec.log_static(child("image"), &image_archetype(&img))?,
@@ -406,7 +494,7 @@ fn log_view(
         Some(c) => rec.log_static(child("confidence"), &confidence_archetype(&c))?,
         None => missing.confidence.push(id),
     }
-    Ok(true)
+    Ok(Some(view))
 }
 
 fn warn_size(pb: &ProgressBar, path: Option<&Path>, found: (usize, usize), want: (usize, usize)) {
@@ -531,10 +619,15 @@ fn log_points(rec: &RecordingStream, ply: &Path, parts: &[&str]) -> Result<usize
 }
 
 /// Logs a text file (a config, the demo summary) as a text document.
-fn log_text(rec: &RecordingStream, parts: &[&str], path: &Path) -> Result<()> {
+fn log_text(rec: &RecordingStream, parts: &[&str], path: &Path, logged: &mut Logged) -> Result<()> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    rec.log_static(entity(parts), &rerun::TextDocument::new(text))?;
+    let path_entity = entity(parts);
+    rec.log_static(path_entity.clone(), &rerun::TextDocument::new(text))?;
+    // Tab title: the parts after `config`, e.g. "network fusion".
+    logged
+        .texts
+        .push((path_entity, parts.get(1..).unwrap_or_default().join(" ")));
     Ok(())
 }
 
