@@ -198,9 +198,10 @@ fn viz_logs_cameras_images_depth_confidence_and_the_cloud() {
             near(got, want, "centre");
         }
         let r = camera.extrinsic_rows();
-        for i in 0..3 {
-            for j in 0..3 {
-                near(m[0].0.get(i, j), r[j][i], "rotation");
+        // Rᵀ[i][j] = R[j][i].
+        for (j, row) in r.iter().take(3).enumerate() {
+            for (i, &want) in row.iter().take(3).enumerate() {
+                near(m[0].0.get(i, j), want, "rotation");
             }
         }
         // The pinhole: K with the principal point moved half a pixel (rerun puts pixel corners
@@ -326,10 +327,58 @@ fn viz_errors_name_the_folder_and_what_was_expected() {
     assert!(!o.status.success());
     assert!(err.contains("missing is not a folder"), "{err}");
     // Nothing written, not even a temporary file.
-    let mut names: Vec<_> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name())
-        .collect();
-    names.sort();
-    assert_eq!(names, ["empty"]);
+    let names = |d: &Path| -> Vec<String> {
+        let mut n: Vec<String> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        n.sort();
+        n
+    };
+    assert_eq!(names(dir), ["empty"]);
+
+    // A recording that cannot be written is an error naming it, and leaves no temporary file.
+    std::fs::create_dir_all(dir.join("cams")).unwrap();
+    std::fs::write(dir.join("points.ply"), "not a ply").unwrap();
+    std::fs::create_dir(dir.join("taken.rrd")).unwrap();
+    let o = awmvs(&["viz", ".", "--rrd", "taken.rrd"], dir);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("points.ply"), "{err}");
+    assert_eq!(names(dir), ["cams", "empty", "points.ply", "taken.rrd"]);
+    std::fs::remove_file(dir.join("points.ply")).unwrap();
+    let cam = awmvs_io::format_cam(&awmvs_io::MvsCam {
+        camera: awmvs_core::Camera::new(
+            awmvs_core::camera::mat3_from_rows([
+                [50.0, 0.0, 15.5],
+                [0.0, 50.0, 11.5],
+                [0.0, 0.0, 1.0],
+            ]),
+            awmvs_core::DMat3::IDENTITY,
+            awmvs_core::DVec3::ZERO,
+        )
+        .unwrap(),
+        depth: awmvs_io::DepthLine::MinMax { min: 1.0, max: 2.0 },
+    });
+    std::fs::write(dir.join("cams/00000000_cam.txt"), cam).unwrap();
+    let o = awmvs(&["viz", ".", "--rrd", "taken.rrd"], dir);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("taken.rrd"), "{err}");
+    assert_eq!(names(dir), ["cams", "empty", "taken.rrd"]);
+    // The same camera alone is something to show: its pinhole gets the size its principal
+    // point implies (32x24).
+    let o = awmvs(&["viz", ".", "--rrd", "cam.rrd"], dir);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(
+        t.contains("no depth map") && t.contains("no fused cloud"),
+        "{t}"
+    );
+    let (entities, _) = decode(&dir.join("cam.rrd"));
+    let res: Vec<rerun::components::Resolution> = values(
+        &entities["world/cams/0"],
+        rerun::Pinhole::descriptor_resolution().component,
+    );
+    assert_eq!((res[0].0.x(), res[0].0.y()), (32.0, 24.0));
 }

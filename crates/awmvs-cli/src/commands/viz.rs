@@ -95,7 +95,7 @@ pub fn run(args: Args) -> Result<()> {
         .context("sending the viewer layout")?;
     rec.flush_blocking()
         .map_err(|e| anyhow::anyhow!("writing {}: {e}", args.rrd.display()))?;
-    // Hands our sink back (the stream gets an in-memory one) so nothing more reaches the file.
+    // Swaps our sink for an in-memory one: nothing more reaches the encoder while it finishes.
     rec.disconnect();
     drop(rec);
     let bytes = writer.finish()?;
@@ -266,8 +266,8 @@ struct LoggedView {
 impl Logged {
     /// The viewer layout: the 3D scene (cameras, their images, the fused clouds) on the left; on
     /// the right one row of tabs (one per view) for the images, one for the depth maps, one for
-    /// the confidence maps and one for the configs. Without it the viewer puts each of the three pictures of every view in a
-    /// grid cell of its own and the 3D view gets a small fraction of the window.
+    /// the confidence maps and one for the configs. Without it the viewer gives each of the
+    /// three pictures of every view a grid cell of its own, and the 3D view a small one.
     fn blueprint(&self) -> Blueprint {
         let tabs = |child: &str, has: &dyn Fn(&LoggedView) -> bool| -> Vec<ContainerLike> {
             self.views
