@@ -1,5 +1,5 @@
-//! `awmvs viz` end to end (feature `viz`): a tiny synthetic scene, the plane-sweep baseline
-//! and fusion, then the recording decoded back with rerun's own decoder.
+//! `awmvs viz` end to end (feature `viz`): a tiny synthetic scene, predict (built-in weights,
+//! plane sweep) and fuse, then the recording decoded back with rerun's own decoder.
 #![cfg(feature = "viz")]
 
 mod common;
@@ -13,19 +13,20 @@ use std::path::Path;
 
 const VIEWS: usize = 4;
 
-/// `s/`: a synthetic scene; `p/`: plane-sweep depth and confidence maps fused into a cloud.
+/// `s/`: a synthetic scene; `p/`: depth and confidence maps of the built-in network, fused into
+/// a cloud (a few hundred points at this size; the plane sweep leaves a few dozen).
 fn result_folder(dir: &Path) {
     check(&awmvs(
         &[
-            "synth", "--out", "s", "--views", "4", "--width", "48", "--height", "40", "--seed", "3",
+            "synth", "--out", "s", "--views", "4", "--width", "64", "--height", "48", "--seed", "1",
         ],
         dir,
     ));
-    predict(dir, "p");
+    predict(dir, "p", "network");
     check(&awmvs(&["fuse", "p"], dir));
 }
 
-fn predict(dir: &Path, out: &str) {
+fn predict(dir: &Path, out: &str, method: &str) {
     check(&awmvs(
         &[
             "predict",
@@ -33,11 +34,11 @@ fn predict(dir: &Path, out: &str) {
             "--out",
             out,
             "--method",
-            "plane-sweep",
+            method,
             "--views",
             "3",
             "--depth-num",
-            "16",
+            "32",
         ],
         dir,
     ));
@@ -234,7 +235,7 @@ fn viz_logs_cameras_images_depth_confidence_and_the_cloud() {
 
     // The cloud: as many positions and colours as points.ply has vertices.
     let cloud = awmvs_io::read_ply(&dir.join("p/points.ply")).unwrap();
-    assert!(!cloud.is_empty());
+    assert!(cloud.len() > 100, "{} points", cloud.len());
     let points = &entities["world/points"];
     assert_eq!(
         count(points, rerun::Points3D::descriptor_positions().component),
@@ -264,7 +265,7 @@ fn viz_skips_missing_parts_with_warnings_and_logs_demo_folders_side_by_side() {
     // A demo-like folder: network/ fused, plane_sweep/ predicted but not fused, scene/ skipped.
     std::fs::create_dir(dir.join("demo")).unwrap();
     std::fs::rename(dir.join("p"), dir.join("demo/network")).unwrap();
-    predict(dir, "demo/plane_sweep");
+    predict(dir, "demo/plane_sweep", "plane-sweep");
     std::fs::remove_dir_all(dir.join("demo/plane_sweep/images")).unwrap();
     std::fs::rename(dir.join("s"), dir.join("demo/scene")).unwrap();
     std::fs::write(dir.join("demo/summary.txt"), "awmvs demo: test\n").unwrap();
