@@ -29,48 +29,21 @@ struct Cli {
     command: Command,
 }
 
+/// One variant per subcommand; each `Args` struct's doc comment is its help (the first
+/// paragraph for `-h` and the command list, all of it for `--help`).
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Ray-trace procedural scenes with exact ground truth, in the MVSNet layout.
     Synth(commands::synth::Args),
-    /// Import a COLMAP sparse model and its undistorted images as an MVSNet scene.
     ImportColmap(commands::import_colmap::Args),
-    /// Validate a scene folder and print a summary; non-zero exit naming every problem.
     Info(commands::info::Args),
-    /// Synthesize a scene and run everything awmvs can do on it; writes under one folder.
     Demo(commands::demo::Args),
-    /// Metrics: `eval depth` (depth maps vs GT) and `eval points` (DTU accuracy/completeness, F-score).
     Eval(commands::eval::Args),
-    /// Filter depth maps (confidence + D²HC dynamic consistency) and fuse them into a point cloud.
     Fuse(commands::fuse::Args),
-    /// Predict a depth and confidence map per view with the network (streaming over depth).
     Predict(commands::predict::Args),
-    /// Predict depth maps and fuse them into a point cloud (predict + fuse, one config).
     Reconstruct(commands::reconstruct::Args),
-    /// Benchmarks: `bench net` times the network (training and streaming inference, peak RSS).
     Bench(commands::bench::Args),
-    /// Train the network from a TOML config (checkpoints, exact --resume, metrics, curves).
     Train(commands::train::Args),
-    /// Loss and offset ablation (paper Tables 3 and 4): train variants over seeds, evaluate, report.
     Ablate(commands::ablate::Args),
-    /// Write a rerun recording (.rrd) of a result folder: cameras, images, depth and confidence
-    /// maps, the fused cloud (`viz` feature; open it with `rerun FILE.rrd`).
-    ///
-    /// OUT is what `awmvs predict`, `fuse` or `reconstruct` wrote (depth/%08d.pfm,
-    /// confidence/%08d.pfm, cams/%08d_cam.txt, images/%08d.png, points.ply, predict.toml,
-    /// fusion.toml; a scene folder with only cams/ and images/ works too), or a folder of such
-    /// folders as `awmvs demo` writes: network/ and plane_sweep/ are logged side by side under
-    /// world/network/ and world/plane_sweep/ (the demo's scene/, its ground truth, is skipped).
-    /// Missing parts (no points.ply yet, no images) are skipped with a warning.
-    ///
-    /// Entities: world/cams/<id> (camera pose, world from camera, and pinhole intrinsics),
-    /// world/cams/<id>/image, world/cams/<id>/depth (depth image, 1 = one scene unit, shown in 3D
-    /// too), world/cams/<id>/confidence (grey, 0..1), world/points (the fused cloud, coloured) and
-    /// the configs under config/. Everything is static (no timeline).
-    ///
-    /// The recording goes to a temporary file next to FILE, renamed when complete. Open it with
-    /// `rerun FILE.rrd`: the rerun viewer 0.36 is installed separately (`cargo install
-    /// rerun-cli@0.36.3 --locked` or `pip install rerun-sdk==0.36.3`).
     #[cfg(feature = "viz")]
     Viz(commands::viz::Args),
 }

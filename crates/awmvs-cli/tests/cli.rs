@@ -119,6 +119,39 @@ fn synth_rejects_unknown_config_fields() {
 }
 
 #[test]
+fn help_lists_every_command_in_one_line_and_shows_each_commands_long_text() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = awmvs(&["--help"], tmp.path());
+    assert!(o.status.success());
+    let list = String::from_utf8_lossy(&o.stdout).to_string();
+    for (cmd, summary) in [
+        ("predict", "Predict a depth and confidence map per view"),
+        ("fuse", "Filter depth maps"),
+        ("demo", "Synthesize a scene and run everything"),
+    ] {
+        let line = list
+            .lines()
+            .find(|l| l.trim_start().starts_with(cmd))
+            .unwrap_or_else(|| panic!("{cmd} missing from\n{list}"));
+        assert!(line.contains(summary), "{line}");
+    }
+    // `--help` of a command is its whole description, not only the one-line summary.
+    for (cmd, detail) in [
+        ("predict", "centre-cropped to multiples of 4"),
+        ("fuse", "OUT/masks/%08d_{photo,geo,final}.png"),
+        ("train", "Ctrl-C saves a checkpoint"),
+    ] {
+        let o = awmvs(&[cmd, "--help"], tmp.path());
+        assert!(o.status.success());
+        let help = String::from_utf8_lossy(&o.stdout).to_string();
+        assert!(
+            help.contains(detail),
+            "{cmd} --help lacks {detail:?}:\n{help}"
+        );
+    }
+}
+
+#[test]
 fn demo_metric_thresholds_come_from_toml_and_flags_and_bad_ones_are_named() {
     let tmp = tempfile::tempdir().unwrap();
     std::fs::write(

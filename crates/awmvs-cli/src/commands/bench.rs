@@ -17,6 +17,8 @@ use std::time::{Duration, Instant};
 
 use case::CaseOutput;
 
+/// Benchmarks: `bench net` times the network (training and streaming inference, peak RSS).
+///
 /// Benchmarks (network speed and memory).
 #[derive(Debug, clap::Args)]
 pub struct Args {

@@ -18,6 +18,8 @@ use awmvs_synth::SynthConfig;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+/// Synthesize a scene and run everything awmvs can do on it; writes under one folder.
+///
 /// Synthesize a scene, reconstruct it with the built-in weights and with the plane-sweep
 /// baseline, score both against the ground truth, write pictures and print a summary.
 ///

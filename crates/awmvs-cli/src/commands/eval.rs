@@ -9,6 +9,8 @@ use serde::de::DeserializeOwned;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// Metrics: `eval depth` (depth maps vs GT) and `eval points` (DTU accuracy/completeness, F-score).
+///
 /// Evaluate a reconstruction: depth maps against GT depth maps, or a point cloud against a GT
 /// cloud (DTU protocol + Tanks-and-Temples F-score).
 #[derive(Debug, clap::Args)]

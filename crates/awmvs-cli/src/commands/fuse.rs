@@ -5,6 +5,8 @@ use awmvs_fusion::layout::{config_path, points_path};
 use awmvs_fusion::{FusionConfig, FusionMethod, PlyEncoding};
 use std::path::{Path, PathBuf};
 
+/// Filter depth maps (confidence + D²HC dynamic consistency) and fuse them into a point cloud.
+///
 /// Filter depth maps (photometric: confidence; geometric: D²HC dynamic consistency, or
 /// Vis-MVSNet-style visibility) and fuse the consistent depths into a coloured point cloud.
 ///

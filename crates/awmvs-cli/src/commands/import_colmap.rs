@@ -4,6 +4,8 @@ use anyhow::{Context, Result};
 use awmvs_colmap::{DepthNum, ImportConfig, ModelFormat};
 use std::path::{Path, PathBuf};
 
+/// Import a COLMAP sparse model and its undistorted images as an MVSNet scene.
+///
 /// Import a COLMAP sparse model (cameras/images/points3D, .bin or .txt) with its undistorted
 /// images as an MVSNet scene: images/%08d.{jpg,png} (copied), cams/%08d_cam.txt (depth range =
 /// 1st–99th percentile of each image's 3-D points ± 5%), pair.txt (colmap2mvsnet score),

@@ -91,6 +91,8 @@ fn first_dtu_scan(root: &Path) -> Result<u32> {
     }
 }
 
+/// Validate a scene folder and print a summary; non-zero exit naming every problem.
+///
 /// Validate a scene folder: every referenced file exists and parses, image sizes agree, GT depth
 /// sizes match, depth ranges are positive and ordered, pair.txt names existing views.
 /// Prints a summary; exits non-zero listing every problem.

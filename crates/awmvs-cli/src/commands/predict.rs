@@ -11,6 +11,8 @@ use awmvs_net::{AwmvsNet, DeviceKind, LoadOptions, NetConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// Predict a depth and confidence map per view with the network (streaming over depth).
+///
 /// Predict a depth map per view: sources from pair.txt, images shrunk to fit --max-width x
 /// --max-height and centre-cropped to multiples of 4 (K adjusted), one streaming pass over the
 /// hypotheses (memory independent of --depth-num). The network uses the weights built into the

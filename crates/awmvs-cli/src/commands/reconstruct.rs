@@ -7,6 +7,8 @@ use awmvs_fusion::{
 };
 use std::path::Path;
 
+/// Predict depth maps and fuse them into a point cloud (predict + fuse, one config).
+///
 /// Predict a depth map per view, then filter and fuse them into OUT/points.ply.
 ///
 /// One config file (`--config`, the same format as OUT/predict.toml) holds the `[predict]`,

@@ -5,6 +5,8 @@ use anyhow::{Context, Result};
 use awmvs_synth::SynthConfig;
 use std::path::{Path, PathBuf};
 
+/// Ray-trace procedural scenes with exact ground truth, in the MVSNet layout.
+///
 /// Ray-trace a procedural scene (or a training set of many) and write it in the MVSNet layout:
 /// images/%08d.png, cams/%08d_cam.txt, depths/%08d.pfm (GT z-depth), pair.txt (colmap2mvsnet
 /// score), gt_points.ply (points on the visible true surfaces) and synth.toml (the effective config).

@@ -15,6 +15,8 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+/// Train the network from a TOML config (checkpoints, exact --resume, metrics, curves).
+///
 /// Train the awmvs network (paper defaults: Adam lr 1e-3 ×0.9 per epoch, batch 2, 160x128,
 /// 7 views, 192 planes, adaptive Wasserstein loss).
 ///

@@ -7,7 +7,8 @@
 //! state, and the viewer shows every camera at once. Per view `<id>` of a folder:
 //! `<prefix>/cams/<id>` holds the camera pose (`Transform3D`, world from camera) and intrinsics
 //! (`Pinhole`, RDF = our OpenCV axes), and under it `image`, `depth` (`DepthImage`, 1 unit =
-//! 1 scene unit, so the viewer back-projects it into the 3D view) and `confidence` (a grey
+//! 1 scene unit, so the viewer can back-project it into the 3D view; the layout leaves it out
+//! there by default) and `confidence` (a grey
 //! float image in [0, 1]); `<prefix>/points` is the fused cloud. `<prefix>` is `world` for one
 //! result folder and `world/<name>` for each result sub-folder of a demo folder. The configs
 //! (`predict.toml`, `fusion.toml`) and a demo's `summary.txt` become text documents under
@@ -35,8 +36,25 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
-/// The flags of `awmvs viz`; its help text (what is read and logged) is on `Command::Viz` in
-/// main.rs, where clap takes it from.
+/// Write a rerun recording (.rrd) of a result folder: cameras, images, depth and confidence
+/// maps, the fused cloud (`viz` feature; open it with `rerun FILE.rrd`).
+///
+/// OUT is what `awmvs predict`, `fuse` or `reconstruct` wrote (depth/%08d.pfm,
+/// confidence/%08d.pfm, cams/%08d_cam.txt, images/%08d.png, points.ply, predict.toml,
+/// fusion.toml; a scene folder with only cams/ and images/ works too), or a folder of such
+/// folders as `awmvs demo` writes: network/ and plane_sweep/ are logged side by side under
+/// world/network/ and world/plane_sweep/ (the demo's scene/, its ground truth, is skipped).
+/// Missing parts (no points.ply yet, no images) are skipped with a warning.
+///
+/// Entities: world/cams/<id> (camera pose, world from camera, and pinhole intrinsics),
+/// world/cams/<id>/image, world/cams/<id>/depth (depth image, 1 = one scene unit; the 3D view
+/// leaves it out by default so as not to bury the fused cloud), world/cams/<id>/confidence
+/// (grey, 0..1), world/points (the fused cloud, coloured) and the configs under config/.
+/// Everything is static (no timeline).
+///
+/// The recording goes to a temporary file next to FILE, renamed when complete. Open it with
+/// `rerun FILE.rrd`: the rerun viewer 0.36 is installed separately (`cargo install
+/// rerun-cli@0.36.3 --locked` or `pip install rerun-sdk==0.36.3`).
 #[derive(Debug, clap::Args)]
 #[command(
     after_help = "Open the recording with `rerun FILE.rrd` (viewer: `cargo install rerun-cli@0.36.3 --locked` or `pip install rerun-sdk==0.36.3`)."

@@ -34,6 +34,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+/// Loss and offset ablation (paper Tables 3 and 4): train variants over seeds, evaluate, report.
+///
 /// Train every variant of the loss/offset ablation with the same budget and seeds, evaluate
 /// each on held-out synthetic scenes (depth metrics, fused-cloud accuracy/completeness), and
 /// write DIR/report.md (Tables 3 and 4, mean ± std over seeds) and DIR/ablation.png.
