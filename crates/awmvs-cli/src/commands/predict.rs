@@ -238,6 +238,8 @@ pub fn predict_scene_as(
         let id = scene.files.views[i].id;
         pb.set_message(format!("view {id} ({}/{})", n + 1, chosen.len()));
         let start = n as u64 * per_view;
+        let clock = std::time::Instant::now();
+        crate::HEAP.reset_peak();
         let predicted = match &net {
             Some(net) => predict_view_with(net, scene, i, &file.predict, &device, |k, _| {
                 pb.set_position(start + k as u64)
@@ -249,6 +251,13 @@ pub fn predict_scene_as(
                 if expectation {
                     p.depth = p.expectation.clone();
                 }
+                pb.suspend(|| {
+                    tracing::debug!(
+                        "view {id}: {:.1} s, peak heap {:.0} MiB",
+                        clock.elapsed().as_secs_f64(),
+                        crate::HEAP.peak_bytes() as f64 / (1024.0 * 1024.0)
+                    )
+                });
                 write_prediction(out, &p)?;
                 done.push((id, p.sources.clone()));
             }
