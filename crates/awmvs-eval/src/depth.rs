@@ -114,18 +114,8 @@ pub fn prediction_files(dir: &Path) -> Result<BTreeMap<usize, PathBuf>, EvalErro
 
 fn numbered_pfms(dir: &Path) -> Result<BTreeMap<usize, PathBuf>, EvalError> {
     let mut out = BTreeMap::new();
-    let entries = std::fs::read_dir(dir).map_err(|e| awmvs_io::IoError::io(dir, e))?;
-    for entry in entries {
-        let entry = entry.map_err(|e| awmvs_io::IoError::io(dir, e))?;
-        let name = entry.file_name();
-        let Some(stem) = name.to_str().and_then(|n| n.strip_suffix(".pfm")) else {
-            continue;
-        };
-        if stem.is_empty() || !stem.bytes().all(|b| b.is_ascii_digit()) {
-            continue;
-        }
-        let path = entry.path();
-        let Ok(id) = stem.parse::<usize>() else {
+    for (id, path) in awmvs_io::numbered_files(dir, ".pfm")? {
+        let Some(id) = id else {
             continue;
         };
         if let Some(other) = out.insert(id, path.clone()) {

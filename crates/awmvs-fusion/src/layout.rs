@@ -6,8 +6,8 @@ use crate::config::{CONFIG_FILE, FusionConfig, PlyEncoding};
 use crate::fuse::{FusionResult, FusionView, MASK_FINAL, MASK_GEO, MASK_PHOTO};
 use awmvs_core::Grid;
 use awmvs_io::{
-    CamFormat, IoError, PlyFormat, read_cam, read_depth_pfm, read_pair, read_rgb8, write_atomic,
-    write_ply, write_png_gray8,
+    CamFormat, PlyFormat, read_cam, read_depth_pfm, read_pair, read_rgb8, write_atomic, write_ply,
+    write_png_gray8,
 };
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -72,22 +72,10 @@ fn list_depth_ids(dir: &Path) -> Result<Vec<usize>, FusionError> {
             what: "the depth maps folder (depth/%08d.pfm, written by `awmvs predict`)".into(),
         });
     }
-    let entries = std::fs::read_dir(dir).map_err(|e| IoError::io(dir, e))?;
-    let mut ids = Vec::new();
-    for entry in entries {
-        let entry = entry.map_err(|e| IoError::io(dir, e))?;
-        let name = entry.file_name();
-        let Some(name) = name.to_str() else { continue };
-        let Some(stem) = name.strip_suffix(".pfm") else {
-            continue;
-        };
-        if !stem.is_empty()
-            && stem.bytes().all(|b| b.is_ascii_digit())
-            && let Ok(id) = stem.parse::<usize>()
-        {
-            ids.push(id);
-        }
-    }
+    let mut ids: Vec<usize> = awmvs_io::numbered_files(dir, ".pfm")?
+        .into_iter()
+        .filter_map(|(id, _)| id)
+        .collect();
     ids.sort_unstable();
     ids.dedup();
     Ok(ids)

@@ -145,22 +145,32 @@ fn require_file(path: PathBuf, what: &str) -> Result<PathBuf, IoError> {
     }
 }
 
-/// The `NNN_cam.txt` files of a directory, by id.
-fn cam_files(dir: &Path) -> Result<Vec<(usize, PathBuf)>, IoError> {
-    let mut by_id: BTreeMap<usize, PathBuf> = BTreeMap::new();
+/// The files `dir/<digits><suffix>` (e.g. `00000003.pfm`, `3_cam.txt`), sorted by id, with the
+/// id parsed (`None` when the digits overflow `usize`). Every numbered per-view folder of the
+/// layouts (cams, depth maps, predictions) is listed by it; each caller decides what a
+/// duplicate id or an overflow means.
+pub fn numbered_files(dir: &Path, suffix: &str) -> Result<Vec<(Option<usize>, PathBuf)>, IoError> {
+    let mut out = Vec::new();
     for entry in std::fs::read_dir(dir).map_err(|e| IoError::io(dir, e))? {
         let entry = entry.map_err(|e| IoError::io(dir, e))?;
         let name = entry.file_name();
-        let Some(stem) = name.to_str().and_then(|n| n.strip_suffix("_cam.txt")) else {
+        let Some(stem) = name.to_str().and_then(|n| n.strip_suffix(suffix)) else {
             continue;
         };
         if stem.is_empty() || !stem.bytes().all(|b| b.is_ascii_digit()) {
             continue;
         }
-        let path = entry.path();
-        let id = stem
-            .parse::<usize>()
-            .map_err(|_| IoError::invalid(&path, "camera id is too large"))?;
+        out.push((stem.parse::<usize>().ok(), entry.path()));
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The `NNN_cam.txt` files of a directory, by id.
+fn cam_files(dir: &Path) -> Result<Vec<(usize, PathBuf)>, IoError> {
+    let mut by_id: BTreeMap<usize, PathBuf> = BTreeMap::new();
+    for (id, path) in numbered_files(dir, "_cam.txt")? {
+        let id = id.ok_or_else(|| IoError::invalid(&path, "camera id is too large"))?;
         if let Some(other) = by_id.insert(id, path.clone()) {
             return Err(IoError::invalid(
                 &path,

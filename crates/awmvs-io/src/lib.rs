@@ -26,5 +26,6 @@ pub use image::{
 pub mod layout;
 pub use layout::{
     DEFAULT_DEPTH_NUM, LayoutKind, Scene, SceneFiles, SceneSummary, SceneView, load_scene, locate,
-    mvsnet_cam_path, mvsnet_depth_path, mvsnet_image_path, mvsnet_pair_path, validate,
+    mvsnet_cam_path, mvsnet_depth_path, mvsnet_image_path, mvsnet_pair_path, numbered_files,
+    validate,
 };

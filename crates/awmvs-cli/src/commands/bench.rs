@@ -17,9 +17,8 @@ use std::time::{Duration, Instant};
 
 use case::CaseOutput;
 
-/// Benchmarks: `bench net` times the network (training and streaming inference, peak RSS).
-///
-/// Benchmarks (network speed and memory).
+/// Benchmarks: `bench net` times the network (training and streaming inference, peak RSS and
+/// peak heap).
 #[derive(Debug, clap::Args)]
 pub struct Args {
     #[command(subcommand)]

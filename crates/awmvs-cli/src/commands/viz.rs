@@ -171,20 +171,11 @@ fn ids_in(dir: &Path, suffix: &str) -> Result<BTreeSet<usize>> {
     if !dir.is_dir() {
         return Ok(ids);
     }
-    let entries = std::fs::read_dir(dir).with_context(|| format!("listing {}", dir.display()))?;
-    for entry in entries {
-        let entry = entry.with_context(|| format!("listing {}", dir.display()))?;
-        let name = entry.file_name();
-        let Some(stem) = name.to_str().and_then(|n| n.strip_suffix(suffix)) else {
-            continue;
-        };
-        if !stem.is_empty()
-            && stem.bytes().all(|b| b.is_ascii_digit())
-            && let Ok(id) = stem.parse()
-        {
-            ids.insert(id);
-        }
-    }
+    ids.extend(
+        awmvs_io::numbered_files(dir, suffix)?
+            .into_iter()
+            .filter_map(|(id, _)| id),
+    );
     Ok(ids)
 }
 

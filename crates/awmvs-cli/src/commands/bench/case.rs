@@ -257,7 +257,7 @@ impl Trace {
         })
     }
 
-    /// Writes the row of the step that just ended and starts the next step's peak window.
+    /// Writes the row of the step that just ended (the caller starts the next peak window).
     fn row(&mut self, d: usize, step: &dyn std::fmt::Display) -> Result<()> {
         use std::io::Write;
         let opt = |v: Option<f64>| v.map_or_else(|| "nan".to_string(), |m| format!("{m:.3}"));
