@@ -93,3 +93,74 @@ fn eval_errors_name_the_file() {
     assert!(!o.status.success());
     assert!(text(&o).contains("tau"), "{}", text(&o));
 }
+
+/// Images a few pixels apart in size (as COLMAP's undistorter writes them): `info` accepts the
+/// scene, predict → fuse → eval run on it, and predictions at half the size are scored against
+/// the full-size GT through the cameras.
+#[test]
+fn images_of_different_sizes_run_through_info_predict_fuse_and_eval() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let o = awmvs(
+        &[
+            "synth", "--out", "s", "--views", "4", "--width", "64", "--height", "48",
+        ],
+        d,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    // Views 1 and 2 lose their last columns and rows: K is unchanged by such a crop.
+    for (v, (w, h)) in [(1usize, (63usize, 47usize)), (2, (61, 46))] {
+        let img_path = d.join(format!("s/images/{v:08}.png"));
+        let img = awmvs_io::read_rgb8(&img_path).unwrap();
+        let small = awmvs_core::Grid::from_fn(w, h, |c, r| *img.at(c, r));
+        awmvs_io::write_png_rgb8(&img_path, &small).unwrap();
+        let gt_path = d.join(format!("s/depths/{v:08}.pfm"));
+        let gt = awmvs_io::read_depth_pfm(&gt_path).unwrap();
+        let small = awmvs_core::Grid::from_fn(w, h, |c, r| *gt.at(c, r));
+        awmvs_io::write_pfm(&gt_path, &small).unwrap();
+    }
+    let o = awmvs(&["info", "s"], d);
+    assert!(o.status.success(), "{}", text(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("3 sizes: 61x46 (1), 63x47 (1), 64x48 (2)"),
+        "{out}"
+    );
+    let o = awmvs(
+        &[
+            "reconstruct",
+            "s",
+            "--out",
+            "r",
+            "--method",
+            "plane-sweep",
+            "--depth-num",
+            "16",
+            "--max-width",
+            "32",
+            "--max-height",
+            "24",
+        ],
+        d,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(d.join("r/points.ply").is_file());
+    let o = awmvs(&["eval", "depth", "r", "s", "--json", "e.json"], d);
+    assert!(o.status.success(), "{}", text(&o));
+    let j = json(&d.join("e.json"));
+    // About half size (each view fitted into 32x24 on its own, multiples of 4), GT sampled
+    // through the two cameras. The plane sweep (16 planes at 32x24) is coarse: most pixels
+    // within 4 units (it gets 84% at this size, 93% at full size).
+    for v in 0..4 {
+        let r = &j["views"][v];
+        let (w, h) = (r["width"].as_u64().unwrap(), r["height"].as_u64().unwrap());
+        assert!(
+            w <= 32 && h <= 24 && w % 4 == 0 && h % 4 == 0 && w >= 28,
+            "{w}x{h}"
+        );
+        assert_eq!(r["resampled_gt"], true);
+        assert!(r["coverage"].as_f64().unwrap() > 0.9, "view {v}: {r}");
+    }
+    let within_4 = j["overall"]["abs_thresholds"][2]["share"].as_f64().unwrap();
+    assert!(within_4 > 0.6, "{within_4}");
+}

@@ -72,21 +72,63 @@ impl<'de> Deserialize<'de> for DepthNum {
     }
 }
 
-/// Parameters of the import. Defaults are colmap2mvsnet's, except the depth margin (5%, where
-/// colmap2mvsnet has none: a range clipped at the 1st/99th percentile of sparse points cuts off
-/// real surface, the main cause of empty reconstructions users report).
+/// Which 3-D points of the sparse model bound a view's depth range.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RangePoints {
+    /// The points the image observes (its own track entries): colmap2mvsnet's rule. Sparse
+    /// points concentrate on near, textured surfaces, so the far background a view sees is
+    /// often missing from its own observations.
+    Observed,
+    /// Every point in front of the view whose projection falls inside its image, observed by
+    /// it or not: far surfaces that other views triangulated count too. Points hidden behind a
+    /// nearer surface only widen the range; they never cut it short.
+    #[default]
+    Frustum,
+}
+
+impl std::str::FromStr for RangePoints {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.to_ascii_lowercase().as_str() {
+            "observed" => Ok(Self::Observed),
+            "frustum" => Ok(Self::Frustum),
+            other => Err(format!(
+                "unknown depth range points '{other}': expected frustum or observed"
+            )),
+        }
+    }
+}
+
+/// Parameters of the import. View selection and `DEPTH_NUM` are colmap2mvsnet's; the depth range
+/// is not (see `depth_range_points`, `depth_percentiles_pct` and `depth_margin`): a range from the
+/// 1st/99th percentile of the points an image observes cuts off the far surfaces it sees, the
+/// main cause of holes in users' reconstructions. [`ImportConfig::colmap2mvsnet`] is that rule
+/// exactly (`observed`, `[1, 99]`, no outlier gap, no margin).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ImportConfig {
     /// Which model files to read: `auto` (`.bin` when all three exist, else `.txt`), `bin`, `txt`.
     pub format: ModelFormat,
-    /// Lower and upper percentile, in %, of the z-depths of the 3-D points a view observes that
-    /// bound its depth range (colmap2mvsnet: 1 and 99). With n sorted depths, percentile p is
+    /// Which points' z-depths bound a view's range: `frustum` (every point inside the view's
+    /// image, the default) or `observed` (the image's own observations, colmap2mvsnet).
+    pub depth_range_points: RangePoints,
+    /// Lower and upper percentile, in %, of those z-depths that bound the range
+    /// (colmap2mvsnet: 1 and 99 of the observed points). With n sorted depths, percentile p is
     /// the one at index ⌊n·p/100⌋ (clamped to n − 1), as colmap2mvsnet indexes.
     pub depth_percentiles_pct: [f64; 2],
-    /// Added below and above the percentile range, as a fraction of its width (0.05: 5% each
-    /// side; 0 reproduces colmap2mvsnet). The minimum never drops below half the percentile
-    /// minimum, so it stays positive.
+    /// Isolated depths are outliers (a badly triangulated point far behind the scene would
+    /// otherwise stretch the range and thin out the planes): going outwards from the core
+    /// (`depth_outlier_core_pct`) towards the percentile bounds, the range stops at the first
+    /// gap between consecutive sorted depths wider than this fraction of the core's width.
+    /// 0 keeps every depth between the percentiles.
+    pub depth_outlier_gap: f64,
+    /// Lower and upper percentile, in %, of the core the outlier gap is measured against.
+    pub depth_outlier_core_pct: [f64; 2],
+    /// Added below and above the range, as a fraction of its width (0.1: 10% each side; 0
+    /// reproduces colmap2mvsnet). The minimum never drops below half the range's minimum, so it
+    /// stays positive.
     pub depth_margin: f64,
     /// `DEPTH_NUM` written on each cam's depth line: a count (192) or `"auto"` (see [`DepthNum`]).
     pub depth_num: DepthNum,
@@ -103,8 +145,11 @@ impl Default for ImportConfig {
     fn default() -> Self {
         Self {
             format: ModelFormat::Auto,
-            depth_percentiles_pct: [1.0, 99.0],
-            depth_margin: 0.05,
+            depth_range_points: RangePoints::Frustum,
+            depth_percentiles_pct: [0.0, 100.0],
+            depth_outlier_gap: 0.5,
+            depth_outlier_core_pct: [5.0, 95.0],
+            depth_margin: 0.1,
             depth_num: DepthNum::default(),
             max_auto_depth_num: 1024,
             interval_scale: 1.0,
@@ -121,6 +166,18 @@ fn bad(field: &'static str, why: impl Into<String>) -> ColmapError {
 }
 
 impl ImportConfig {
+    /// colmap2mvsnet's depth range exactly: the 1st and 99th percentile of the observed points,
+    /// no margin (other fields at their defaults).
+    pub fn colmap2mvsnet() -> Self {
+        Self {
+            depth_range_points: RangePoints::Observed,
+            depth_percentiles_pct: [1.0, 99.0],
+            depth_outlier_gap: 0.0,
+            depth_margin: 0.0,
+            ..Self::default()
+        }
+    }
+
     /// Checks every field's domain.
     pub fn validate(&self) -> Result<(), ColmapError> {
         let [lo, hi] = self.depth_percentiles_pct;
@@ -128,6 +185,20 @@ impl ImportConfig {
             return Err(bad(
                 "depth_percentiles_pct",
                 format!("[{lo}, {hi}]: expected 0 <= low <= high <= 100"),
+            ));
+        }
+        let [clo, chi] = self.depth_outlier_core_pct;
+        if !(clo.is_finite() && chi.is_finite() && 0.0 <= clo && clo <= chi && chi <= 100.0) {
+            return Err(bad(
+                "depth_outlier_core_pct",
+                format!("[{clo}, {chi}]: expected 0 <= low <= high <= 100"),
+            ));
+        }
+        let g = self.depth_outlier_gap;
+        if !(g.is_finite() && g >= 0.0) {
+            return Err(bad(
+                "depth_outlier_gap",
+                format!("{g}: expected a finite value >= 0 (0 keeps every depth)"),
             ));
         }
         if !(self.depth_margin.is_finite() && self.depth_margin >= 0.0) {

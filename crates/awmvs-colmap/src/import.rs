@@ -13,7 +13,7 @@
 //! hidden folder beside `SCENE` and renamed at the end, so `SCENE` is either complete or absent.
 
 use crate::ColmapError;
-use crate::config::{CONFIG_FILE, DepthNum, ImportConfig};
+use crate::config::{CONFIG_FILE, DepthNum, ImportConfig, RangePoints};
 use crate::model::{ModelFiles, SparseModel, quaternion_to_rotation, read_model};
 use awmvs_core::view_selection::select_sources;
 use awmvs_core::{Camera, DMat3, DVec2, DVec3, DepthRange};
@@ -87,22 +87,71 @@ fn intrinsics(
     ]))
 }
 
-/// The percentile range of sorted depths, widened by the margin (see [`ImportConfig`]).
+/// The range of sorted depths: the percentile bounds, trimmed of isolated outliers, widened by
+/// the margin (see [`ImportConfig`]).
 pub fn depth_range_of(sorted_z: &[f64], cfg: &ImportConfig) -> Option<(f64, f64)> {
     let n = sorted_z.len();
     if n == 0 {
         return None;
     }
-    let at = |pct: f64| sorted_z[((n as f64 * pct / 100.0) as usize).min(n - 1)];
-    let (lo, hi) = (
-        at(cfg.depth_percentiles_pct[0]),
-        at(cfg.depth_percentiles_pct[1]),
+    let z = sorted_z;
+    let index = |pct: f64| ((n as f64 * pct / 100.0) as usize).min(n - 1);
+    let (mut lo, mut hi) = (
+        index(cfg.depth_percentiles_pct[0]),
+        index(cfg.depth_percentiles_pct[1]),
     );
+    let gap = cfg.depth_outlier_gap;
+    if gap > 0.0 {
+        let c0 = index(cfg.depth_outlier_core_pct[0]).clamp(lo, hi);
+        let c1 = index(cfg.depth_outlier_core_pct[1]).clamp(c0, hi);
+        let limit = gap * (z[c1] - z[c0]);
+        let mut h = c1;
+        while h < hi && z[h + 1] - z[h] <= limit {
+            h += 1;
+        }
+        let mut l = c0;
+        while l > lo && z[l] - z[l - 1] <= limit {
+            l -= 1;
+        }
+        (lo, hi) = (l, h);
+    }
+    let (lo, hi) = (z[lo], z[hi]);
     let span = hi - lo;
     Some((
         (lo - cfg.depth_margin * span).max(0.5 * lo),
         hi + cfg.depth_margin * span,
     ))
+}
+
+/// The sorted z-depths that bound the range of a view with `camera` and an image of `size`
+/// (width, height) pixels under `which` (see [`RangePoints`]): of `positions[i]` for `i` in
+/// `visible` (the points it observes, all in front of it), or of every position in front of it
+/// whose projection lies inside the image (pixel centres at integers, so the image spans
+/// −½ .. size − ½).
+pub fn range_depths(
+    camera: &Camera,
+    size: (u64, u64),
+    visible: &[u32],
+    positions: &[DVec3],
+    which: RangePoints,
+) -> Vec<f64> {
+    let mut z: Vec<f64> = match which {
+        RangePoints::Observed => visible
+            .iter()
+            .map(|&i| camera.world_to_camera(positions[i as usize]).z)
+            .collect(),
+        RangePoints::Frustum => {
+            let (w, h) = (size.0 as f64 - 0.5, size.1 as f64 - 0.5);
+            positions
+                .iter()
+                .filter_map(|&p| camera.project(p))
+                .filter(|(px, _)| (-0.5..=w).contains(&px.x) && (-0.5..=h).contains(&px.y))
+                .map(|(_, z)| z)
+                .collect()
+        }
+    };
+    z.sort_by(f64::total_cmp);
+    z
 }
 
 /// colmap2mvsnet's inverse-depth plane count (see [`DepthNum::Auto`]), rounded up and capped.
@@ -212,18 +261,24 @@ pub fn plan_import(
             .collect();
         visible.sort_unstable();
         visible.dedup();
-        let mut z: Vec<f64> = Vec::with_capacity(visible.len());
         visible.retain(|&i| {
-            let zi = camera.world_to_camera(positions[i as usize]).z;
-            let front = zi > 0.0;
-            if front {
-                z.push(zi);
-            } else {
-                behind += 1;
-            }
+            let front = camera.world_to_camera(positions[i as usize]).z > 0.0;
+            behind += usize::from(!front);
             front
         });
-        z.sort_by(f64::total_cmp);
+        // Observed points in front of the view are also inside its image (a model whose
+        // keypoints lie outside is broken, and the observed rule would still use them).
+        let size = model
+            .cameras
+            .get(&image.camera_id)
+            .map_or((0, 0), |c| (c.width, c.height));
+        let which = if visible.is_empty() {
+            // No observation: the view is not reconstructed, whatever lies in its frustum.
+            RangePoints::Observed
+        } else {
+            cfg.depth_range_points
+        };
+        let z = range_depths(&camera, size, &visible, &positions, which);
         let range = depth_range_of(&z, cfg).map(|(lo, hi)| DepthRange::new(lo, hi));
         match range {
             Some(Ok(range)) => kept.push(Kept {
@@ -500,13 +555,13 @@ mod tests {
     #[test]
     fn percentile_range_follows_colmap2mvsnet_indexing_and_margin() {
         let z: Vec<f64> = (1..=200).map(f64::from).collect();
-        let cfg = ImportConfig {
-            depth_margin: 0.0,
-            ..ImportConfig::default()
-        };
+        let cfg = ImportConfig::colmap2mvsnet();
         // n = 200: indices ⌊2⌋ and ⌊198⌋ → depths 3 and 199.
         assert_eq!(depth_range_of(&z, &cfg), Some((3.0, 199.0)));
-        let cfg = ImportConfig::default();
+        let cfg = ImportConfig {
+            depth_margin: 0.05,
+            ..ImportConfig::colmap2mvsnet()
+        };
         let z: Vec<f64> = (100..300).map(f64::from).collect();
         let (lo, hi) = depth_range_of(&z, &cfg).unwrap();
         // Percentiles 102 and 298, widened by 5% of 196 each side.
@@ -517,6 +572,30 @@ mod tests {
         assert_eq!(lo, 0.5);
         assert_eq!(depth_range_of(&[], &cfg), None);
         assert_eq!(depth_range_of(&[2.0], &cfg), Some((2.0, 2.0)));
+    }
+
+    #[test]
+    fn isolated_depths_are_trimmed_from_the_core_outwards() {
+        let cfg = ImportConfig {
+            depth_margin: 0.0,
+            ..ImportConfig::default()
+        };
+        // 100 depths 10.0, 10.1, .., 19.9: core (5%..95%) = [10.5, 19.5], width 9, limit 4.5.
+        let mut z: Vec<f64> = (0..100).map(|i| 10.0 + 0.1 * f64::from(i)).collect();
+        assert_eq!(depth_range_of(&z, &cfg), Some((10.0, 19.9)));
+        // Core now [10.4, 19.8] (limit 4.7). A sparse tail with gaps of 4 stays; a pair of
+        // outliers behind a gap of 30 goes, even
+        // though they are close to each other; so does a lone point at 1.0 (gap 9).
+        z.extend([23.9, 27.9, 57.9, 58.0]);
+        z.insert(0, 1.0);
+        assert_eq!(depth_range_of(&z, &cfg), Some((10.0, 27.9)));
+        let all = ImportConfig {
+            depth_outlier_gap: 0.0,
+            ..cfg.clone()
+        };
+        assert_eq!(depth_range_of(&z, &all), Some((1.0, 58.0)));
+        // Equal depths: a zero-width core keeps exactly them.
+        assert_eq!(depth_range_of(&[5.0; 10], &cfg), Some((5.0, 5.0)));
     }
 
     #[test]

@@ -16,10 +16,11 @@ pub mod error;
 pub mod import;
 pub mod model;
 
-pub use config::{CONFIG_FILE, DepthNum, ImportConfig};
+pub use config::{CONFIG_FILE, DepthNum, ImportConfig, RangePoints};
 pub use error::{ColmapError, UNDISTORT_HINT};
 pub use import::{
-    ImportPlan, ImportSummary, ImportedView, NAMES_FILE, import_colmap, plan_import, write_scene,
+    ImportPlan, ImportSummary, ImportedView, NAMES_FILE, import_colmap, plan_import, range_depths,
+    write_scene,
 };
 pub use model::{
     CameraModel, ColmapCamera, ColmapImage, ColmapPoint3D, ModelFiles, ModelFormat, SparseModel,

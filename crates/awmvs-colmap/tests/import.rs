@@ -63,7 +63,13 @@ fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
 fn imports_the_gt_cameras_depth_ranges_and_pairs() {
     let (_, scene) = scene();
     let f = fixture(false);
-    let out = import(&f, "scene", &ImportConfig::default()).unwrap();
+    // colmap2mvsnet's observed-point percentiles with a 5% margin (the default range policy is
+    // checked below and in tests/range_policy.rs).
+    let observed = ImportConfig {
+        depth_margin: 0.05,
+        ..ImportConfig::colmap2mvsnet()
+    };
+    let out = import(&f, "scene", &observed).unwrap();
 
     // Exactly the 6 views with points; the lonely image (no points, no file) is skipped.
     let cams: Vec<_> = std::fs::read_dir(out.join("cams")).unwrap().collect();
@@ -165,10 +171,7 @@ fn imports_the_gt_cameras_depth_ranges_and_pairs() {
         );
     }
     let saved = std::fs::read_to_string(out.join("import.toml")).unwrap();
-    assert_eq!(
-        ImportConfig::from_toml(&saved).unwrap(),
-        ImportConfig::default()
-    );
+    assert_eq!(ImportConfig::from_toml(&saved).unwrap(), observed);
     assert!(saved.contains("(txt)"), "{saved}");
 
     // The result is a valid MVSNet scene (what `awmvs info` checks).
@@ -183,6 +186,19 @@ fn imports_the_gt_cameras_depth_ranges_and_pairs() {
         .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
         .collect();
     assert!(leftovers.is_empty());
+
+    // The default range (every point in the frustum, outliers trimmed, 10% margin) holds every
+    // GT depth of every view.
+    let out = import(&f, "default", &ImportConfig::default()).unwrap();
+    for v in 0..VIEWS {
+        let got = read_cam(&awmvs_io::mvsnet_cam_path(&out, v), CamFormat::Mvsnet).unwrap();
+        let (min, max) = (got.depth.min(), got.depth.range(192).unwrap().max());
+        let valid = scene.depths[v].data().iter().filter(|&&d| d > 0.0);
+        let outside = valid
+            .filter(|&&d| f64::from(d) < min || f64::from(d) > max)
+            .count();
+        assert_eq!(outside, 0, "view {v}: range [{min}, {max}]");
+    }
 }
 
 fn read_tree(dir: &Path) -> Vec<(String, Vec<u8>)> {

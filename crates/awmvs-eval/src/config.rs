@@ -26,6 +26,12 @@ pub struct DepthEvalConfig {
     /// Upper edge of the histogram (scene units); errors above land in its last bin.
     /// `None`: twice the largest absolute threshold.
     pub histogram_max: Option<f64>,
+    /// A prediction at another resolution (or crop) than its GT is scored on its own pixels:
+    /// each pixel centre is mapped through the two cameras onto the GT (`K_gt · K_pred⁻¹`, ×4
+    /// MVSNet maps give `(4u + 1.5, 4v + 1.5)`) and the GT sampled there bilinearly. Where the
+    /// GT pixels around that point differ by more than this fraction of the smallest (a depth
+    /// edge, whose depth at that point is undefined) or one is invalid, the pixel is not counted.
+    pub resample_edge_rel: f64,
 }
 
 impl Default for DepthEvalConfig {
@@ -36,6 +42,7 @@ impl Default for DepthEvalConfig {
             depth_num: awmvs_io::DEFAULT_DEPTH_NUM,
             histogram_bins: 64,
             histogram_max: None,
+            resample_edge_rel: 0.01,
         }
     }
 }
@@ -58,6 +65,12 @@ impl DepthEvalConfig {
         }
         if let Some(m) = self.histogram_max {
             positive("histogram_max", m)?;
+        }
+        if !(self.resample_edge_rel.is_finite() && self.resample_edge_rel >= 0.0) {
+            return Err(EvalError::Config(format!(
+                "resample_edge_rel must be finite and ≥ 0, found {}",
+                self.resample_edge_rel
+            )));
         }
         Ok(())
     }

@@ -8,16 +8,21 @@
 //! (mean, median) are over the covered pixels only, which is why coverage is reported beside
 //! them.
 //!
-//! Prediction and GT must have the same size: resampling a depth map blurs edges and
-//! invents depths across discontinuities, which would bias exactly the numbers measured here,
-//! so a mismatch is an error naming both files (predict at the GT resolution, or resize the
-//! GT explicitly before evaluating).
+//! A prediction of the GT's size and camera is compared pixel by pixel. A prediction at another
+//! resolution or crop (`awmvs predict --max-width`, MVSNet's ×4 maps) is scored on its own
+//! pixels: its camera (`cams/%08d_cam.txt` beside its depth folder, as `awmvs predict` and MVSNet
+//! write them) must have the scene camera's pose, and each pixel centre `(u, v)` maps to the GT
+//! pixel `K_gt · K_pred⁻¹ · (u, v, 1)` (for a ×4 map, `(4u + 1.5, 4v + 1.5)`), where the GT is
+//! sampled bilinearly; where the GT pixels around it are a depth edge or a hole
+//! ([`DepthEvalConfig::resample_edge_rel`]) the pixel is not counted. The prediction is never
+//! resampled: interpolating a prediction would invent depths across its own edges. GT pixels
+//! outside the prediction's crop are not counted either.
 
 use crate::histogram::Histogram;
 use crate::points::median;
 use crate::{DepthEvalConfig, EvalError};
-use awmvs_core::DepthMap;
-use awmvs_io::{DepthLine, Scene, read_depth_pfm};
+use awmvs_core::{Camera, DMat3, DVec3, DepthMap};
+use awmvs_io::{CamFormat, DepthLine, Scene, read_cam, read_depth_pfm};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -60,8 +65,11 @@ pub struct ViewDepthReport {
     /// The prediction file; `None` when the view has none (every GT pixel is a miss).
     pub prediction: Option<PathBuf>,
     pub ground_truth: PathBuf,
+    /// The grid scored: the GT's, or the prediction's when it was mapped onto the GT.
     pub width: usize,
     pub height: usize,
+    /// Whether the GT was sampled at the prediction's pixels (another size or crop).
+    pub resampled_gt: bool,
     /// From the view's cam.txt (scene units): `(max − min)/(num − 1)` for a 4-value line,
     /// the interval of a 2-value MVSNet line, `(max − min)/(depth_num − 1)` for min/max.
     pub depth_interval: f64,
@@ -178,30 +186,146 @@ fn shares(hits: &[usize], thresholds: &[f64], total: usize) -> Vec<ThresholdShar
         .collect()
 }
 
+/// The camera of a prediction file `DIR/NNNNNNNN.pfm`: `DIR/cams/NNNNNNNN_cam.txt`, else
+/// `DIR/../cams/NNNNNNNN_cam.txt` (awmvs predict's and MVSNet's layouts), if one exists.
+pub fn prediction_camera_file(pred: &Path, id: usize) -> Option<PathBuf> {
+    let dir = pred.parent()?;
+    let name = format!("{id:08}_cam.txt");
+    [Some(dir.join("cams")), dir.parent().map(|p| p.join("cams"))]
+        .into_iter()
+        .flatten()
+        .map(|d| d.join(&name))
+        .find(|p| p.is_file())
+}
+
+/// One view's GT with its camera, and where the scene camera came from.
+struct GtView<'a> {
+    path: &'a Path,
+    camera: &'a Camera,
+    cam_file: &'a Path,
+}
+
+/// The GT depth at continuous GT pixel `(x, y)`: bilinear, or `None` at a hole, outside the map
+/// or where the neighbours that carry weight differ by more than `edge_rel` of the smallest.
+fn sample_gt(gt: &DepthMap, x: f64, y: f64, edge_rel: f64) -> Option<f64> {
+    if !(x.is_finite() && y.is_finite()) || x < 0.0 || y < 0.0 {
+        return None;
+    }
+    let (c0, r0) = (x.floor() as usize, y.floor() as usize);
+    let (fu, fv) = (x - c0 as f64, y - r0 as f64);
+    let (mut acc, mut lo, mut hi) = (0.0, f64::INFINITY, 0.0f64);
+    for (dc, dr, w) in [
+        (0, 0, (1.0 - fu) * (1.0 - fv)),
+        (1, 0, fu * (1.0 - fv)),
+        (0, 1, (1.0 - fu) * fv),
+        (1, 1, fu * fv),
+    ] {
+        if w == 0.0 {
+            continue;
+        }
+        let d = *gt.get(c0 + dc, r0 + dr)?;
+        if !DepthMap::is_valid_depth(d) {
+            return None;
+        }
+        let d = f64::from(d);
+        acc += w * d;
+        lo = lo.min(d);
+        hi = hi.max(d);
+    }
+    (hi - lo <= edge_rel * lo).then_some(acc)
+}
+
+/// `(pred, gt)` depth pairs to score: pixel by pixel when the prediction has the GT's size and
+/// no camera that says otherwise, else the GT sampled at each predicted pixel (module docs).
+/// Each entry is `(GT depth, prediction if valid)` for every pixel where the GT is defined.
+fn paired_depths(
+    id: usize,
+    gt_view: &GtView,
+    gt: &DepthMap,
+    pred: Option<(&Path, DepthMap)>,
+    cfg: &DepthEvalConfig,
+) -> Result<(Vec<(f32, Option<f32>)>, (usize, usize), bool), EvalError> {
+    let Some((pred_path, pred)) = pred else {
+        let pairs = gt.data().iter().map(|&g| (g, None)).collect();
+        return Ok((pairs, gt.dims(), false));
+    };
+    let valid = |p: f32| DepthMap::is_valid_depth(p).then_some(p);
+    let cam_file = prediction_camera_file(pred_path, id);
+    let pred_cam = match &cam_file {
+        Some(f) => Some(read_cam(f, CamFormat::Mvsnet)?.camera),
+        None => None,
+    };
+    let same_k = |c: &Camera| {
+        let (a, b) = (c.k().to_cols_array(), gt_view.camera.k().to_cols_array());
+        a.iter()
+            .zip(&b)
+            .all(|(x, y)| (x - y).abs() <= 1e-6 * y.abs().max(1.0))
+    };
+    let direct = pred.dims() == gt.dims() && pred_cam.as_ref().is_none_or(same_k);
+    if direct {
+        let pairs = gt
+            .data()
+            .iter()
+            .zip(pred.data())
+            .map(|(&g, &p)| (g, valid(p)))
+            .collect();
+        return Ok((pairs, gt.dims(), false));
+    }
+    let (Some(pred_cam), Some(cam_file)) = (pred_cam, cam_file) else {
+        return Err(EvalError::SizeMismatch {
+            view: id,
+            pred: pred_path.to_path_buf(),
+            gt: gt_view.path.to_path_buf(),
+            pred_size: pred.dims(),
+            gt_size: gt.dims(),
+        });
+    };
+    let close = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .all(|(x, y)| (x - y).abs() <= 1e-6 * y.abs().max(1.0))
+    };
+    if !close(
+        &pred_cam.rotation().to_cols_array(),
+        &gt_view.camera.rotation().to_cols_array(),
+    ) || !close(
+        &pred_cam.translation().to_array(),
+        &gt_view.camera.translation().to_array(),
+    ) {
+        return Err(EvalError::PoseMismatch {
+            view: id,
+            pred_cam: cam_file,
+            scene_cam: gt_view.cam_file.to_path_buf(),
+        });
+    }
+    let gt_from_pred: DMat3 = gt_view.camera.k() * pred_cam.k_inv();
+    let (w, h) = pred.dims();
+    let mut pairs = Vec::with_capacity(w * h);
+    for r in 0..h {
+        for (c, &p) in pred.row(r).iter().enumerate() {
+            let g = gt_from_pred * DVec3::new(c as f64, r as f64, 1.0);
+            if let Some(d) = sample_gt(gt, g.x / g.z, g.y / g.z, cfg.resample_edge_rel) {
+                pairs.push((d as f32, valid(p)));
+            }
+        }
+    }
+    Ok((pairs, (w, h), true))
+}
+
 fn eval_view(
     id: usize,
-    gt_path: &Path,
+    gt_view: &GtView,
     pred_path: Option<&Path>,
     interval: f64,
     cfg: &DepthEvalConfig,
 ) -> Result<ViewPass, EvalError> {
+    let gt_path = gt_view.path;
     let gt = read_depth_pfm(gt_path)?;
-    let pred: Option<DepthMap> = match pred_path {
-        Some(p) => {
-            let pred = read_depth_pfm(p)?;
-            if pred.dims() != gt.dims() {
-                return Err(EvalError::SizeMismatch {
-                    view: id,
-                    pred: p.to_path_buf(),
-                    gt: gt_path.to_path_buf(),
-                    pred_size: pred.dims(),
-                    gt_size: gt.dims(),
-                });
-            }
-            Some(pred)
-        }
+    let pred = match pred_path {
+        Some(p) => Some((p, read_depth_pfm(p)?)),
         None => None,
     };
+    let (pairs, (width, height), resampled_gt) = paired_depths(id, gt_view, &gt, pred, cfg)?;
     let mut gt_valid = 0usize;
     let mut errors = Vec::new();
     let mut sum_err = 0.0f64;
@@ -212,16 +336,12 @@ fn eval_view(
         .iter()
         .map(|k| k * interval)
         .collect();
-    for (i, &g) in gt.data().iter().enumerate() {
+    for &(g, p) in &pairs {
         if !DepthMap::is_valid_depth(g) {
             continue;
         }
         gt_valid += 1;
-        let Some(p) = pred
-            .as_ref()
-            .map(|m| m.data()[i])
-            .filter(|&p| DepthMap::is_valid_depth(p))
-        else {
+        let Some(p) = p else {
             continue;
         };
         let e = (f64::from(p) - f64::from(g)).abs();
@@ -256,8 +376,9 @@ fn eval_view(
             view: id,
             prediction: pred_path.map(Path::to_path_buf),
             ground_truth: gt_path.to_path_buf(),
-            width: gt.width(),
-            height: gt.height(),
+            width,
+            height,
+            resampled_gt,
             depth_interval: interval,
             stats,
         },
@@ -296,7 +417,7 @@ pub fn eval_depth(
                     )
                     .into());
                 }
-                jobs.push((v.id, gt.clone(), preds.get(&v.id).cloned(), interval));
+                jobs.push((i, gt.clone(), preds.get(&v.id).cloned(), interval));
             }
             None => views_without_gt.push(v.id),
         }
@@ -309,16 +430,34 @@ pub fn eval_depth(
     }
     let passes = jobs
         .par_iter()
-        .map(|(id, gt, pred, interval)| eval_view(*id, gt, pred.as_deref(), *interval, cfg))
+        .map(|(i, gt, pred, interval)| {
+            let gt_view = GtView {
+                path: gt,
+                camera: &scene.cams[*i].camera,
+                cam_file: &scene.files.views[*i].cam,
+            };
+            eval_view(
+                scene.files.views[*i].id,
+                &gt_view,
+                pred.as_deref(),
+                *interval,
+                cfg,
+            )
+        })
         .collect::<Result<Vec<_>, _>>()?;
 
-    let with_gt: std::collections::BTreeSet<usize> = jobs.iter().map(|j| j.0).collect();
+    let with_gt: std::collections::BTreeSet<usize> =
+        jobs.iter().map(|j| scene.files.views[j.0].id).collect();
     let unmatched_predictions = preds
         .iter()
         .filter(|(id, _)| !with_gt.contains(id))
         .map(|(_, p)| p.clone())
         .collect();
-    let missing_predictions = jobs.iter().filter(|j| j.2.is_none()).map(|j| j.0).collect();
+    let missing_predictions = jobs
+        .iter()
+        .filter(|j| j.2.is_none())
+        .map(|j| scene.files.views[j.0].id)
+        .collect();
 
     let gt_valid: usize = passes.iter().map(|p| p.report.stats.gt_valid).sum();
     let covered: usize = passes.iter().map(|p| p.errors.len()).sum();
@@ -418,6 +557,18 @@ impl DepthReport {
                 out,
                 "* no prediction file: views {:?} (every GT pixel counted as a miss)",
                 self.missing_predictions
+            );
+        }
+        let resampled: Vec<usize> = self
+            .views
+            .iter()
+            .filter(|v| v.resampled_gt)
+            .map(|v| v.view)
+            .collect();
+        if !resampled.is_empty() {
+            let _ = writeln!(
+                out,
+                "scored on the prediction's pixels, GT sampled through the two cameras: views {resampled:?}"
             );
         }
         if !self.views_without_gt.is_empty() {

@@ -16,7 +16,7 @@ pub enum EvalError {
     Config(String),
     /// A predicted depth map whose size differs from its ground truth.
     #[error(
-        "view {view}: prediction {} is {}x{} but ground truth {} is {}x{}; expected the same size (predict at the GT resolution, or resize the GT depth maps first)",
+        "view {view}: prediction {} is {}x{} but ground truth {} is {}x{}, and no camera of the prediction maps one onto the other: expected the same size, or the prediction's cameras as cams/%08d_cam.txt beside its depth folder (what `awmvs predict` writes)",
         pred.display(), pred_size.0, pred_size.1, gt.display(), gt_size.0, gt_size.1
     )]
     SizeMismatch {
@@ -25,6 +25,17 @@ pub enum EvalError {
         gt: PathBuf,
         pred_size: (usize, usize),
         gt_size: (usize, usize),
+    },
+    /// A prediction camera whose pose differs from the scene's: its pixels cannot be mapped
+    /// onto the GT by the intrinsics alone.
+    #[error(
+        "view {view}: the prediction's camera {} has another pose than the scene's {}: expected the same R and t (only K may differ)",
+        pred_cam.display(), scene_cam.display()
+    )]
+    PoseMismatch {
+        view: usize,
+        pred_cam: PathBuf,
+        scene_cam: PathBuf,
     },
     /// Inputs that leave nothing to evaluate (no GT depth maps, an empty cloud).
     #[error("nothing to evaluate: {0}")]

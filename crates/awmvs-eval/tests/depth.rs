@@ -157,7 +157,7 @@ fn size_mismatch_names_both_files() {
         .unwrap_err()
         .to_string();
     assert!(
-        e.contains("00000001.pfm") && e.contains("2x3") && e.contains("4x3"),
+        e.contains("00000001.pfm") && e.contains("2x3") && e.contains("4x3") && e.contains("cams/"),
         "{e}"
     );
 }
@@ -215,4 +215,133 @@ fn synthetic_scene_gt_as_prediction_is_perfect() {
         };
         assert!(close(v.depth_interval, (max - min) / (num - 1) as f64));
     }
+}
+
+/// A 16x12 prediction (×4 smaller, `awmvs predict`'s layout with `cams/`) against a 64x48 GT
+/// plane `z = 500 + x + 2y` with a step of +100 from GT column 30 and a hole at GT (10, 10).
+/// Every expected number is worked out from MVSNet's ×4 rule — prediction pixel (u, v) sits at
+/// GT (4u + 1.5, 4v + 1.5) — without the cameras.
+#[test]
+fn lower_resolution_prediction_is_scored_at_its_pixels_through_the_cameras() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("scene");
+    let plane = |x: f64, y: f64| 500.0 + x + 2.0 * y + if x >= 30.0 { 100.0 } else { 0.0 };
+    let mut gt = DepthMap::from_fn(64, 48, |c, r| plane(c as f64, r as f64) as f32);
+    *gt.at_mut(10, 10) = 0.0;
+    let k = DMat3::from_cols(
+        DVec3::new(60.0, 0.0, 0.0),
+        DVec3::new(0.0, 60.0, 0.0),
+        DVec3::new(31.5, 23.5, 1.0),
+    );
+    let scene_cam = Camera::new(k, DMat3::IDENTITY, DVec3::new(0.5, 0.0, 0.0)).unwrap();
+    let line = DepthLine::Full {
+        min: 400.0,
+        interval: 2.0,
+        num: 151,
+        max: 700.0,
+    };
+    for i in 0..2 {
+        let cam = MvsCam {
+            camera: scene_cam,
+            depth: line,
+        };
+        awmvs_io::write_cam(&awmvs_io::mvsnet_cam_path(&root, i), &cam).unwrap();
+        let img = RgbImage::filled(64, 48, [128, 128, 128]);
+        awmvs_io::write_png_rgb8(&awmvs_io::mvsnet_image_path(&root, i, "png"), &img).unwrap();
+        awmvs_io::write_pfm(&awmvs_io::mvsnet_depth_path(&root, i), &gt).unwrap();
+    }
+    let pairs = PairList {
+        entries: vec![
+            PairEntry {
+                ref_id: 0,
+                sources: vec![(1, 1.0)],
+            },
+            PairEntry {
+                ref_id: 1,
+                sources: vec![(0, 1.0)],
+            },
+        ],
+    };
+    awmvs_io::write_pair(&awmvs_io::mvsnet_pair_path(&root), &pairs).unwrap();
+    let scene =
+        awmvs_io::load_scene(&awmvs_io::locate(&root, None).unwrap(), CamFormat::Mvsnet).unwrap();
+
+    // The prediction: the plane at the mapped point plus 0.5·(u mod 5), nothing at (0, 0).
+    let out = dir.path().join("out");
+    let small = scene_cam.resized((64, 48), (16, 12)).unwrap();
+    let err = |u: usize| 0.5 * (u % 5) as f64;
+    let at = |u: usize, v: usize| (4.0 * u as f64 + 1.5, 4.0 * v as f64 + 1.5);
+    let mut pred = DepthMap::from_fn(16, 12, |u, v| {
+        let (x, y) = at(u, v);
+        (plane(x, y) + err(u)) as f32
+    });
+    *pred.at_mut(0, 0) = 0.0;
+    awmvs_io::write_pfm(&out.join("depth/00000000.pfm"), &pred).unwrap();
+    let cam = MvsCam {
+        camera: small,
+        depth: line,
+    };
+    awmvs_io::write_cam(&out.join("cams/00000000_cam.txt"), &cam).unwrap();
+
+    // Independently: GT is undefined where its 2x2 neighbourhood straddles the step (GT
+    // columns 29|30, i.e. u = 7) or holds the hole (GT 9..10 x 9..10, i.e. (2, 2)).
+    let (mut gt_valid, mut errors) = (0usize, Vec::new());
+    for v in 0..12 {
+        for u in 0..16 {
+            let (x, y) = at(u, v);
+            let straddles = x.floor() < 30.0 && x.ceil() >= 30.0;
+            let hole =
+                (x.floor()..=x.ceil()).contains(&10.0) && (y.floor()..=y.ceil()).contains(&10.0);
+            if straddles || hole {
+                continue;
+            }
+            gt_valid += 1;
+            if (u, v) != (0, 0) {
+                errors.push(err(u));
+            }
+        }
+    }
+    assert_eq!(gt_valid, 16 * 12 - 12 - 1);
+    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+    let within_1 = errors.iter().filter(|&&e| e <= 1.0).count() as f64 / gt_valid as f64;
+
+    // Passing OUT or OUT/depth finds the same cameras.
+    for pred_dir in [out.clone(), out.join("depth")] {
+        let r = eval_depth(&pred_dir, &scene, &DepthEvalConfig::default()).unwrap();
+        let v0 = &r.views[0];
+        assert!(v0.resampled_gt);
+        assert_eq!((v0.width, v0.height), (16, 12));
+        assert_eq!(v0.stats.gt_valid, gt_valid);
+        assert_eq!(v0.stats.covered, errors.len());
+        // The GT is f32 and the bilinear sample of a plane exact up to f32 rounding.
+        let m = v0.stats.mean_abs_error.unwrap();
+        assert!((m - mean).abs() < 1e-3, "{m} vs {mean}");
+        assert!(
+            (v0.stats.abs_thresholds[0].share - within_1).abs() < 1e-12,
+            "{:?}",
+            v0.stats.abs_thresholds
+        );
+        assert_eq!(r.missing_predictions, vec![1]);
+        assert!(r.table().contains("views [0]"), "{}", r.table());
+    }
+
+    // Without the cameras the sizes cannot be related; with another pose neither.
+    std::fs::remove_file(out.join("cams/00000000_cam.txt")).unwrap();
+    let e = eval_depth(&out, &scene, &DepthEvalConfig::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("16x12") && e.contains("64x48") && e.contains("cams/"),
+        "{e}"
+    );
+    let moved = Camera::new(small.k(), DMat3::IDENTITY, DVec3::new(0.6, 0.0, 0.0)).unwrap();
+    let cam = MvsCam {
+        camera: moved,
+        depth: line,
+    };
+    awmvs_io::write_cam(&out.join("cams/00000000_cam.txt"), &cam).unwrap();
+    let e = eval_depth(&out, &scene, &DepthEvalConfig::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("another pose"), "{e}");
 }

@@ -55,6 +55,37 @@ fn create_temp(dir: &Path, file_name: &std::ffi::OsStr) -> Result<(PathBuf, File
     }
 }
 
+/// Whether `name` is one of [`write_atomic`]'s temp names, `.NAME.PID.N.tmp`.
+fn is_temp_name(name: &str) -> bool {
+    let Some(stem) = name.strip_prefix('.').and_then(|n| n.strip_suffix(".tmp")) else {
+        return false;
+    };
+    let mut fields = stem.rsplitn(3, '.');
+    let numeric =
+        |f: Option<&str>| f.is_some_and(|f| !f.is_empty() && f.bytes().all(|b| b.is_ascii_digit()));
+    numeric(fields.next()) && numeric(fields.next()) && fields.next().is_some_and(|n| !n.is_empty())
+}
+
+/// Removes the temp files a killed [`write_atomic`] left in `dir` (not in its subfolders);
+/// returns how many. A missing `dir` has none. Only for folders one process writes at a time.
+pub fn remove_stale_temps(dir: &Path) -> Result<usize, IoError> {
+    let entries = match fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(IoError::io(dir, e)),
+    };
+    let mut removed = 0;
+    for entry in entries {
+        let entry = entry.map_err(|e| IoError::io(dir, e))?;
+        let path = entry.path();
+        if entry.file_name().to_str().is_some_and(is_temp_name) && path.is_file() {
+            fs::remove_file(&path).map_err(|e| IoError::io(&path, e))?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
+}
+
 fn write_and_sync(
     file: File,
     f: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
@@ -80,6 +111,32 @@ mod tests {
         assert_eq!(fs::read(&p).unwrap(), b"second");
         // No temp files left behind.
         assert_eq!(fs::read_dir(p.parent().unwrap()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn stale_temps_are_recognised_and_removed() {
+        let dir = tempfile::tempdir().unwrap();
+        for name in [
+            ".00000001.pfm.4242.7.tmp",
+            ".a.b.txt.1.0.tmp",
+            "00000001.pfm",
+            ".hidden",
+            ".x.12.tmp",
+            ".y.z.1a.2.tmp",
+        ] {
+            fs::write(dir.path().join(name), b"x").unwrap();
+        }
+        assert_eq!(remove_stale_temps(dir.path()).unwrap(), 2);
+        let mut left: Vec<String> = fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        left.sort();
+        assert_eq!(
+            left,
+            [".hidden", ".x.12.tmp", ".y.z.1a.2.tmp", "00000001.pfm"]
+        );
+        assert_eq!(remove_stale_temps(&dir.path().join("none")).unwrap(), 0);
     }
 
     #[test]

@@ -422,8 +422,10 @@ pub struct SceneSummary {
     pub root: PathBuf,
     pub kind: LayoutKind,
     pub num_views: usize,
-    /// The (common) size of the image files.
+    /// The most common size of the image files (views may differ: see `image_sizes`).
     pub image_size: (usize, usize),
+    /// Every distinct image size with its number of views, by size.
+    pub image_sizes: Vec<((usize, usize), usize)>,
     /// The image size the cameras' K is for (image size / [`LayoutKind::cam_downscale`]).
     pub cam_image_size: (usize, usize),
     /// `(view id, depth min, depth max)`; 2-value MVSNet lines use [`DEFAULT_DEPTH_NUM`] planes.
@@ -447,6 +449,9 @@ impl fmt::Display for SceneSummary {
             self.root.display(),
             self.num_views
         )?;
+        if self.image_sizes.len() > 1 {
+            write!(f, " and {} other sizes", self.image_sizes.len() - 1)?;
+        }
         if self.cam_image_size != self.image_size {
             write!(
                 f,
@@ -482,11 +487,11 @@ fn size_str((w, h): (usize, usize)) -> String {
     format!("{w}x{h}")
 }
 
-/// Checks a loaded scene and summarises it, or returns every problem found: image sizes that
-/// disagree (naming the odd file and both sizes), GT depth maps that are missing, unreadable
-/// or of the wrong size (DTU: a quarter of the image), a principal point outside the image the
-/// cameras are for, invalid depth ranges, and pair entries that are missing or name views
-/// without cameras.
+/// Checks a loaded scene and summarises it, or returns every problem found: GT depth maps that
+/// are missing, unreadable or not the size of their own view's image (DTU: a quarter of it), a
+/// principal point outside the image its camera is for, invalid depth ranges, and pair entries
+/// that are missing or name views without cameras. Views may have images of different sizes
+/// (each is checked against its own); that is a note, not an error.
 pub fn validate(scene: &Scene) -> Result<SceneSummary, Vec<IoError>> {
     let files = &scene.files;
     let views = &files.views;
@@ -505,7 +510,9 @@ pub fn validate(scene: &Scene) -> Result<SceneSummary, Vec<IoError>> {
         )]);
     }
 
-    // Image sizes: the most common one is the reference (ties: the lowest view id).
+    // Image sizes: views may differ (COLMAP's undistorter gives each image its own size; every
+    // stage maps each view through its own camera). The most common size is the summary's
+    // (ties: the lowest view id); the others are a note.
     let mut counts: HashMap<(usize, usize), usize> = HashMap::new();
     for s in &scene.image_sizes {
         *counts.entry(*s).or_default() += 1;
@@ -521,40 +528,41 @@ pub fn validate(scene: &Scene) -> Result<SceneSummary, Vec<IoError>> {
             )
         })
         .unwrap_or_default();
-    let example = scene
-        .image_sizes
-        .iter()
-        .position(|&s| s == image_size)
-        .unwrap_or(0);
-    for (v, &s) in views.iter().zip(&scene.image_sizes) {
-        if s != image_size {
-            errors.push(IoError::invalid(
-                &v.image,
-                format!(
-                    "image is {} but the other images are {} (e.g. {})",
-                    size_str(s),
-                    size_str(image_size),
-                    views[example].image.display()
-                ),
-            ));
-        }
+    let mut distinct: Vec<((usize, usize), usize)> = counts.into_iter().collect();
+    distinct.sort_unstable();
+    if distinct.len() > 1 {
+        let list: Vec<String> = distinct
+            .iter()
+            .map(|&(s, n)| format!("{} ({n})", size_str(s)))
+            .collect();
+        notes.push(format!(
+            "the images have {} sizes: {}; each view is used at its own size with its own camera",
+            distinct.len(),
+            list.join(", ")
+        ));
     }
     let down = files.kind.cam_downscale();
-    let cam_image_size = (image_size.0 / down, image_size.1 / down);
-    if down > 1 && (image_size.0 % down != 0 || image_size.1 % down != 0) {
-        errors.push(IoError::invalid(
-            &views[example].image,
-            format!(
-                "image is {} but {} cameras are for images {down}x smaller: expected sizes divisible by {down}",
-                size_str(image_size),
-                files.kind
-            ),
-        ));
+    let cam_size = |s: (usize, usize)| (s.0 / down, s.1 / down);
+    let cam_image_size = cam_size(image_size);
+    if down > 1 {
+        for (v, &s) in views.iter().zip(&scene.image_sizes) {
+            if s.0 % down != 0 || s.1 % down != 0 {
+                errors.push(IoError::invalid(
+                    &v.image,
+                    format!(
+                        "image is {} but {} cameras are for images {down}x smaller: expected sizes divisible by {down}",
+                        size_str(s),
+                        files.kind
+                    ),
+                ));
+            }
+        }
     }
 
     // Cameras: depth ranges and a principal point inside the image K is for.
     let mut depth_ranges = Vec::with_capacity(views.len());
-    for (v, cam) in views.iter().zip(&scene.cams) {
+    for ((v, cam), &size) in views.iter().zip(&scene.cams).zip(&scene.image_sizes) {
+        let cam_image_size = cam_size(size);
         match cam.depth.range(DEFAULT_DEPTH_NUM) {
             Ok(r) => depth_ranges.push((v.id, r.min(), r.max())),
             Err(e) => errors.push(IoError::Text {
@@ -592,11 +600,7 @@ pub fn validate(scene: &Scene) -> Result<SceneSummary, Vec<IoError>> {
             ));
             continue;
         }
-        let expected = if down > 1 {
-            cam_image_size
-        } else {
-            scene.image_sizes[i]
-        };
+        let expected = cam_size(scene.image_sizes[i]);
         match read_depth_pfm(path) {
             Err(e) => errors.push(e),
             Ok(d) if d.dims() != expected => errors.push(IoError::invalid(
@@ -695,6 +699,7 @@ pub fn validate(scene: &Scene) -> Result<SceneSummary, Vec<IoError>> {
         kind: files.kind,
         num_views: views.len(),
         image_size,
+        image_sizes: distinct,
         cam_image_size,
         depth_ranges,
         sources_min: counts.iter().copied().min().unwrap_or(0),

@@ -11,7 +11,7 @@ pub mod error;
 pub mod pair;
 pub mod pfm;
 
-pub use atomic::write_atomic;
+pub use atomic::{remove_stale_temps, write_atomic};
 pub use cam::{CamFormat, DepthLine, MvsCam, format_cam, parse_cam, read_cam, write_cam};
 pub use error::{IoError, ParseError};
 pub use pair::{PairEntry, PairList, format_pair, parse_pair, read_pair, write_pair};

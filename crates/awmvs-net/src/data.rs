@@ -18,7 +18,7 @@
 //! both), so a run that resumes at step `n` draws exactly what an uninterrupted run draws.
 
 use crate::batch::{HypothesisPlanes, MvsBatch, standardize};
-use awmvs_core::{Camera, DepthHypotheses, DepthMap, DepthRange, DepthSampling, RgbImage};
+use awmvs_core::{Camera, DepthHypotheses, DepthMap, DepthRange, DepthSampling, Grid, RgbImage};
 use awmvs_io::{DepthLine, IoError, LayoutKind, Scene};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::seq::SliceRandom;
@@ -169,6 +169,37 @@ pub fn box_downscale(image: &RgbImage, s: usize) -> Result<RgbImage, DataError> 
     }))
 }
 
+/// Crops every view whose image is larger than the smallest width or height among `views` to
+/// that common size, centred (origin `((w − W)/2, (h − H)/2)`, rounded down), with its GT depth
+/// and K (principal point minus the origin) alike: training samples need one size per scene, and
+/// COLMAP's undistorter gives each image its own. Logs one line when it crops anything.
+pub fn crop_to_common_size(scene: &str, views: &mut [ViewData]) {
+    let w = views.iter().map(|v| v.image.width()).min().unwrap_or(0);
+    let h = views.iter().map(|v| v.image.height()).min().unwrap_or(0);
+    let mut cropped = 0;
+    for v in views.iter_mut() {
+        let (vw, vh) = v.image.dims();
+        if (vw, vh) == (w, h) {
+            continue;
+        }
+        let (x0, y0) = ((vw - w) / 2, (vh - h) / 2);
+        v.image = Grid::from_fn(w, h, |c, r| *v.image.at(x0 + c, y0 + r));
+        if let Some(d) = &v.depth
+            && d.dims() == (vw, vh)
+        {
+            v.depth = Some(Grid::from_fn(w, h, |c, r| *d.at(x0 + c, y0 + r)));
+        }
+        v.camera = v.camera.cropped(x0 as f64, y0 as f64);
+        cropped += 1;
+    }
+    if cropped > 0 {
+        tracing::info!(
+            "{scene}: {cropped} of {} views centre-cropped to the common {w}x{h} (K shifted), as training needs one size per scene",
+            views.len()
+        );
+    }
+}
+
 impl SceneData {
     /// Checks that every view's image, camera and GT agree in size, ranges are usable and
     /// source lists name other existing views.
@@ -259,6 +290,7 @@ impl SceneData {
                 range,
             });
         }
+        crop_to_common_size(&name, &mut views);
         let index_of = |id: usize| files.views.iter().position(|v| v.id == id);
         let mut sources = vec![Vec::new(); views.len()];
         for e in &scene.pairs.entries {

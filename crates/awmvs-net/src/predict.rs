@@ -204,16 +204,13 @@ pub struct PreparedView {
     pub sources: Vec<(usize, f64)>,
 }
 
-/// Reads and prepares view index `i` of `scene`: sources from its pair entry, images fitted to
-/// the input size, hypotheses from its depth range.
-///
-/// Sources whose images differ in size from the reference are resized to the reference's
-/// input size with their own K adjusted, so scenes with mixed sizes work view by view.
-pub fn prepare_input(
+/// The source views view index `i` of `scene` uses: the first `cfg.views − 1` of its pair.txt
+/// entry that have files, best first, with their pair scores.
+pub fn view_sources(
     scene: &Scene,
     i: usize,
     cfg: &PredictConfig,
-) -> Result<PreparedView, NetError> {
+) -> Result<Vec<(usize, f64)>, NetError> {
     let view = &scene.files.views[i];
     let entry = scene
         .pairs
@@ -235,15 +232,91 @@ pub fn prepare_input(
             "has no source views in pair.txt: depth cannot be estimated from one view".into(),
         ));
     }
-    let ref_image = awmvs_io::read_rgb8(&view.image).map_err(io_err)?;
-    let geometry = fit_input(ref_image.dims(), (cfg.max_width, cfg.max_height))?;
-    let cam = &scene.cams[i];
-    let range = cfg
-        .range(&cam.depth)
-        .map_err(|e| view_error(scene, i, format!("{e} (from {})", view.cam.display())))?;
+    Ok(sources)
+}
+
+/// The input geometry and depth hypotheses of view index `i` for an image of `size`.
+fn view_plan(
+    scene: &Scene,
+    i: usize,
+    size: (usize, usize),
+    cfg: &PredictConfig,
+) -> Result<(InputGeometry, DepthHypotheses), NetError> {
+    let geometry = fit_input(size, (cfg.max_width, cfg.max_height))?;
+    let range = cfg.range(&scene.cams[i].depth).map_err(|e| {
+        view_error(
+            scene,
+            i,
+            format!("{e} (from {})", scene.files.views[i].cam.display()),
+        )
+    })?;
     let hypotheses = DepthHypotheses::new(range, cfg.depth_num, cfg.depth_sampling, false)
         .map_err(|e| view_error(scene, i, e.to_string()))?;
+    Ok((geometry, hypotheses))
+}
 
+/// The `cams/` file a prediction of view index `i` gets under `cfg` (its camera at the input
+/// size and the swept range), from the image header alone: what lets a rerun tell whether an
+/// earlier run's files are this run's.
+pub fn expected_prediction_cam(
+    scene: &Scene,
+    i: usize,
+    cfg: &PredictConfig,
+) -> Result<MvsCam, NetError> {
+    let size = awmvs_io::image_dims(&scene.files.views[i].image).map_err(io_err)?;
+    let (geometry, hypotheses) = view_plan(scene, i, size, cfg)?;
+    let camera = scene.cams[i]
+        .camera
+        .resized(size, geometry.resized)
+        .map_err(|e| NetError::Invalid(e.to_string()))?
+        .cropped(geometry.crop_origin.0 as f64, geometry.crop_origin.1 as f64);
+    Ok(prediction_cam(camera, &hypotheses))
+}
+
+/// A prediction's camera file: its camera and the swept range as a 4-value depth line.
+pub fn prediction_cam(camera: Camera, hypotheses: &DepthHypotheses) -> MvsCam {
+    let d = hypotheses.depths();
+    let (lo, hi) = swept_range(hypotheses);
+    MvsCam {
+        camera,
+        depth: DepthLine::Full {
+            min: lo,
+            interval: (hi - lo) / (d.len() - 1) as f64,
+            num: d.len(),
+            max: hi,
+        },
+    }
+}
+
+/// The nearest and farthest hypothesis depth.
+fn swept_range(hypotheses: &DepthHypotheses) -> (f64, f64) {
+    let d = hypotheses.depths();
+    (d[0].min(d[d.len() - 1]), d[0].max(d[d.len() - 1]))
+}
+
+/// Whether every file of view `id` exists under `out` and its camera file is exactly `expected`
+/// (the depth map is written last, so a killed run leaves no view that passes this half done).
+pub fn prediction_is_complete(out: &Path, id: usize, expected: &MvsCam) -> bool {
+    let paths = prediction_paths(out, id);
+    paths.iter().all(|p| p.is_file())
+        && std::fs::read_to_string(&paths[2]).is_ok_and(|t| t == awmvs_io::format_cam(expected))
+}
+
+/// Reads and prepares view index `i` of `scene`: sources from its pair entry, images fitted to
+/// the input size, hypotheses from its depth range.
+///
+/// Sources whose images differ in size from the reference are resized to the reference's
+/// input size with their own K adjusted, so scenes with mixed sizes work view by view.
+pub fn prepare_input(
+    scene: &Scene,
+    i: usize,
+    cfg: &PredictConfig,
+) -> Result<PreparedView, NetError> {
+    let view = &scene.files.views[i];
+    let sources = view_sources(scene, i, cfg)?;
+    let ref_image = awmvs_io::read_rgb8(&view.image).map_err(io_err)?;
+    let (geometry, hypotheses) = view_plan(scene, i, ref_image.dims(), cfg)?;
+    let cam = &scene.cams[i];
     let (image, camera) = prepare_view(&ref_image, &cam.camera, &geometry)?;
     let mut images = vec![image];
     let mut cameras = vec![camera];
@@ -378,32 +451,21 @@ pub fn prediction_paths(out: &Path, id: usize) -> [PathBuf; 6] {
     ]
 }
 
-/// Writes one view's files (see the module doc); every file is written atomically.
+/// Writes one view's files (see the module doc); every file is written atomically, the depth
+/// map last, so that a view with a depth map is complete ([`prediction_is_complete`]).
 pub fn write_prediction(out: &Path, p: &ViewPrediction) -> Result<(), IoError> {
     let [depth, conf, cam, image, depth_png, conf_png] = prediction_paths(out, p.id);
-    awmvs_io::write_pfm(&depth, &p.depth)?;
     awmvs_io::write_pfm(&conf, &p.confidence)?;
-    let d = p.hypotheses.depths();
-    let (lo, hi) = (d[0].min(d[d.len() - 1]), d[0].max(d[d.len() - 1]));
-    let line = DepthLine::Full {
-        min: lo,
-        interval: (hi - lo) / (d.len() - 1) as f64,
-        num: d.len(),
-        max: hi,
-    };
-    awmvs_io::write_cam(
-        &cam,
-        &MvsCam {
-            camera: p.camera,
-            depth: line,
-        },
-    )?;
+    let cam_file = prediction_cam(p.camera, &p.hypotheses);
+    awmvs_io::write_cam(&cam, &cam_file)?;
     awmvs_io::write_png_rgb8(&image, &p.image)?;
+    let (lo, hi) = swept_range(&p.hypotheses);
     awmvs_io::write_png_rgb8(
         &depth_png,
         &colorize_depth(&p.depth, Some((lo as f32, hi as f32))),
     )?;
     awmvs_io::write_png_rgb8(&conf_png, &colorize_unit(&p.confidence))?;
+    awmvs_io::write_pfm(&depth, &p.depth)?;
     Ok(())
 }
 

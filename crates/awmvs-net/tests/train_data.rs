@@ -9,7 +9,7 @@ use awmvs_io::{DepthLine, LayoutKind, MvsCam, PairEntry, PairList};
 use awmvs_net::burn::tensor::Device;
 use awmvs_net::data::{
     CachedSource, HypothesisSpec, RangeOptions, SampleConfig, SampleKey, SampleSet, SceneData,
-    SceneSource, ValSplit, box_downscale, collate, make_sample,
+    SceneSource, ValSplit, ViewData, box_downscale, collate, crop_to_common_size, make_sample,
 };
 use awmvs_net::loss::LossKind;
 use awmvs_net::train::{DataConfig, DtuData, Schedule, TrainConfig, TrainData};
@@ -57,6 +57,45 @@ fn box_downscale_agrees_with_the_resized_camera() {
     assert!((q.x - ((p.x + 0.5) / 4.0 - 0.5)).abs() < 1e-9);
     assert!((q.y - ((p.y + 0.5) / 4.0 - 0.5)).abs() < 1e-9);
     assert!(box_downscale(&image, 3).is_err());
+}
+
+#[test]
+fn views_of_different_sizes_are_centre_cropped_to_the_smallest_with_k_shifted() {
+    let (_, scene) = synth(64, 48, 2, 3);
+    let cam = scene.cameras[0];
+    // View 0 is 67x50 (3 and 2 px larger), view 1 already 64x48.
+    let big = RgbImage::from_fn(67, 50, |c, r| [c as u8, r as u8, 0]);
+    let big_depth = DepthMap::from_fn(67, 50, |c, r| 1.0 + c as f32 + 100.0 * r as f32);
+    let range = scene.depth_ranges[0];
+    let mut views = vec![
+        ViewData {
+            image: big.clone(),
+            camera: cam,
+            depth: Some(big_depth),
+            range,
+        },
+        ViewData {
+            image: scene.images[1].clone(),
+            camera: scene.cameras[1],
+            depth: Some(scene.depths[1].clone()),
+            range,
+        },
+    ];
+    crop_to_common_size("test", &mut views);
+    assert_eq!(views[0].image.dims(), (64, 48));
+    assert_eq!(views[1].image, scene.images[1]);
+    assert_eq!(views[1].camera, scene.cameras[1]);
+    // Origin ((67 − 64)/2, (50 − 48)/2) = (1, 1): pixel (c, r) is the old (c + 1, r + 1), and
+    // a world point lands one pixel up-left in the cropped camera.
+    assert_eq!(*views[0].image.at(10, 20), [11, 21, 0]);
+    let d = views[0].depth.as_ref().unwrap();
+    assert_eq!(*d.at(10, 20), 1.0 + 11.0 + 2100.0);
+    let x = cam.back_project(DVec2::new(30.0, 25.0), 4.0);
+    let (p, _) = views[0].camera.project(x).unwrap();
+    assert!(
+        (p.x - 29.0).abs() < 1e-9 && (p.y - 24.0).abs() < 1e-9,
+        "{p}"
+    );
 }
 
 fn scene_data(s: &awmvs_synth::SynthScene) -> SceneData {

@@ -220,7 +220,7 @@ pub fn run(args: Args) -> Result<()> {
             f.weights = "none".into();
         }
         tracing::info!("{name}: predicting {} views", scene.files.views.len());
-        predict_scene(&scene, &f, &dir, args.device, None)?;
+        predict_scene(&scene, &f, &dir, args.device, None, true)?;
         let depth = awmvs_eval::eval_depth(&dir, &scene, &depth_cfg)
             .with_context(|| format!("evaluating the depth maps of {}", dir.display()))?;
         write_json(&dir.join("eval_depth.json"), &serde_json::to_value(&depth)?)?;

@@ -113,10 +113,13 @@ pub fn run(args: Args) -> Result<()> {
     sizes.sort_unstable();
     sizes.dedup();
     if sizes.len() > 1 {
-        tracing::warn!(
-            "the images have {} different sizes ({:?}…); `awmvs info` and the network expect one size per scene",
+        tracing::info!(
+            "the images have {} sizes ({}x{} .. {}x{}): every stage uses each view at its own size with its own camera",
             sizes.len(),
-            sizes[0]
+            sizes[0].0,
+            sizes[0].1,
+            sizes[sizes.len() - 1].0,
+            sizes[sizes.len() - 1].1
         );
     }
     Ok(())

@@ -141,6 +141,9 @@ fn summary_json(s: &SceneSummary) -> serde_json::Value {
         "layout": s.kind.to_string(),
         "num_views": s.num_views,
         "image_size": [s.image_size.0, s.image_size.1],
+        "image_sizes": s.image_sizes.iter()
+            .map(|((w, h), n)| serde_json::json!({"width": w, "height": h, "views": n}))
+            .collect::<Vec<_>>(),
         "cam_image_size": [s.cam_image_size.0, s.cam_image_size.1],
         "num_gt_depths": s.num_gt_depths,
         "sources": {"min": s.sources_min, "mean": s.sources_mean, "max": s.sources_max},

@@ -5,7 +5,8 @@ use crate::progress;
 use anyhow::{Context, Result, bail};
 use awmvs_core::DepthSampling;
 use awmvs_net::predict::{
-    DepthMethod, PredictConfig, plane_sweep_view, predict_view_with, write_pairs, write_prediction,
+    DepthMethod, PredictConfig, expected_prediction_cam, plane_sweep_view, predict_view_with,
+    prediction_is_complete, view_sources, write_pairs, write_prediction,
 };
 use awmvs_net::{AwmvsNet, DeviceKind, LoadOptions, NetConfig};
 use serde::{Deserialize, Serialize};
@@ -66,6 +67,11 @@ pub struct Args {
     /// Only these view ids (comma-separated); default all.
     #[arg(long, value_delimiter = ',')]
     pub only: Option<Vec<usize>>,
+    /// Predict every view again. Without it a rerun into the same OUT (after a kill, or with
+    /// more views) skips the views whose files are complete, when OUT/predict.toml equals this
+    /// run's config and the view's camera and depth range are unchanged.
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -187,21 +193,75 @@ pub fn load_net(
 pub fn run(args: Args) -> Result<()> {
     let file = args.effective()?;
     let scene = super::info::load(&args.scene, &args.layout)?;
-    predict_scene(&scene, &file, &args.out, args.device, args.only.as_deref())?;
+    predict_scene(
+        &scene,
+        &file,
+        &args.out,
+        args.device,
+        args.only.as_deref(),
+        args.overwrite,
+    )?;
     Ok(())
 }
 
 /// Runs the network over the views of `scene` and writes everything under `out`.
 /// Views that cannot be predicted (no sources, bad range) are skipped with a warning; it is an
-/// error only when none could be.
+/// error only when none could be. Resumes an earlier run into `out` unless `overwrite`
+/// (see [`prepare_out`]).
 pub fn predict_scene(
     scene: &awmvs_io::Scene,
     file: &PredictFile,
     out: &Path,
     device_kind: DeviceKind,
     only: Option<&[usize]>,
+    overwrite: bool,
 ) -> Result<usize> {
-    predict_scene_as(scene, file, out, device_kind, only, false)
+    predict_scene_as(scene, file, out, device_kind, only, false, overwrite)
+}
+
+/// The files of a prediction folder that its views are made of.
+const VIEW_DIRS: [&str; 5] = ["depth", "confidence", "cams", "images", "previews"];
+
+/// Makes `out` ready for a run with the config text `config`; returns whether earlier views
+/// may be kept. Removes the temp files a killed run left. When `out/predict.toml` is another
+/// config's (or `overwrite`), the depth maps it holds are deleted first, so no view of another
+/// config can pass for this one's; then this run's `predict.toml` is written, before any view.
+fn prepare_out(out: &Path, config: &str, overwrite: bool) -> Result<bool> {
+    let mut stale = awmvs_io::remove_stale_temps(out)?;
+    for d in VIEW_DIRS {
+        stale += awmvs_io::remove_stale_temps(&out.join(d))?;
+    }
+    if stale > 0 {
+        tracing::info!(
+            "removed {stale} partial files an interrupted run left in {}",
+            out.display()
+        );
+    }
+    let toml_path = out.join("predict.toml");
+    let previous = std::fs::read_to_string(&toml_path).ok();
+    let resume = !overwrite && previous.as_deref() == Some(config);
+    if !resume && previous.is_some() {
+        let depth_dir = out.join("depth");
+        let mut removed = 0;
+        if depth_dir.is_dir() {
+            for (_, path) in awmvs_io::numbered_files(&depth_dir, ".pfm")? {
+                std::fs::remove_file(&path)
+                    .with_context(|| format!("removing {}", path.display()))?;
+                removed += 1;
+            }
+        }
+        tracing::info!(
+            "{}: {}; predicting every view again ({removed} earlier depth maps removed)",
+            toml_path.display(),
+            if overwrite {
+                "--overwrite"
+            } else {
+                "another config than this run's"
+            }
+        );
+    }
+    awmvs_io::write_atomic(&toml_path, |w| w.write_all(config.as_bytes()))?;
+    Ok(resume)
 }
 
 /// [`predict_scene`], writing the soft-argmin expectation as the depth map when `expectation`
@@ -213,7 +273,10 @@ pub fn predict_scene_as(
     device_kind: DeviceKind,
     only: Option<&[usize]>,
     expectation: bool,
+    overwrite: bool,
 ) -> Result<usize> {
+    let config = toml::to_string_pretty(file)?;
+    let resume = prepare_out(out, &config, overwrite)?;
     let device = awmvs_net::device(device_kind)?;
     let net = match file.predict.method {
         DepthMethod::Network => Some(load_net(&file.net, &file.weights, &device)?),
@@ -225,6 +288,31 @@ pub fn predict_scene_as(
     if chosen.is_empty() {
         bail!("no views selected in {}", scene.files.root.display());
     }
+    let mut done = Vec::new();
+    let chosen: Vec<usize> = if resume {
+        let mut todo = Vec::new();
+        for &i in &chosen {
+            let id = scene.files.views[i].id;
+            let current = expected_prediction_cam(scene, i, &file.predict)
+                .is_ok_and(|cam| prediction_is_complete(out, id, &cam));
+            if current {
+                done.push((id, view_sources(scene, i, &file.predict)?));
+            } else {
+                todo.push(i);
+            }
+        }
+        if !done.is_empty() {
+            tracing::info!(
+                "{} of {} views are already predicted in {} with this config: skipped (--overwrite redoes them)",
+                done.len(),
+                chosen.len(),
+                out.display()
+            );
+        }
+        todo
+    } else {
+        chosen
+    };
     // The network's bar counts depth slices (a big view takes minutes to hours), the plane
     // sweep's views.
     let per_view = match file.predict.method {
@@ -232,7 +320,6 @@ pub fn predict_scene_as(
         DepthMethod::PlaneSweep => 1,
     };
     let pb = progress::bar(chosen.len() as u64 * per_view, "predict");
-    let mut done = Vec::new();
     let mut skipped = Vec::new();
     for (n, &i) in chosen.iter().enumerate() {
         let id = scene.files.views[i].id;
@@ -307,8 +394,6 @@ pub fn predict_scene_as(
         })
         .collect();
     write_pairs(out, &pairs)?;
-    let text = toml::to_string_pretty(file)?;
-    awmvs_io::write_atomic(&out.join("predict.toml"), |w| w.write_all(text.as_bytes()))?;
     tracing::info!(
         "predicted {} views ({} skipped) into {}",
         done.len(),

@@ -49,7 +49,14 @@ pub fn run(args: Args) -> Result<()> {
         .context("fusion config (after the command-line flags)")?;
     let p = &args.predict;
     let scene = super::info::load(&p.scene, &p.layout)?;
-    super::predict::predict_scene(&scene, &file, &p.out, p.device, p.only.as_deref())?;
+    super::predict::predict_scene(
+        &scene,
+        &file,
+        &p.out,
+        p.device,
+        p.only.as_deref(),
+        p.overwrite,
+    )?;
     let result = fuse_folder(&p.out, &file.fusion)?;
     print!("{}", result.summary());
     println!(

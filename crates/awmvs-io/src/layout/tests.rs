@@ -141,23 +141,35 @@ fn mvsnet_with_cams_pair_jpg_and_no_depths() {
 }
 
 #[test]
-fn odd_image_size_names_the_file_and_both_sizes() {
+fn images_of_different_sizes_are_a_note_and_each_gt_follows_its_own_image() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path();
     mvsnet_scene(root, 3);
     write_png_rgb8(&mvsnet_image_path(root, 1, "png"), &rgb(10, 6)).unwrap();
     let scene = load_scene(&locate(root, None).unwrap(), CamFormat::Mvsnet).unwrap();
     let errs = errors(&scene);
-    // (`errors` strips the temp root from paths.)
+    // (`errors` strips the temp root from paths.) The only problem: view 1's GT depth is
+    // still 8x6, and is checked against its own image.
     assert_eq!(
-        errs[0],
-        "images/00000001.png: image is 10x6 but the other images are 8x6 (e.g. images/00000000.png)"
+        errs,
+        vec!["depths/00000001.pfm: depth map is 8x6 but expected 10x6 (image images/00000001.png is 10x6)".to_string()]
     );
-    // The GT depth of that view no longer matches its image either.
+    // With its GT depth matching, the scene is valid and the summary notes both sizes.
+    write_pfm(&mvsnet_depth_path(root, 1), &DepthMap::filled(10, 6, 500.0)).unwrap();
+    let scene = load_scene(&locate(root, None).unwrap(), CamFormat::Mvsnet).unwrap();
+    let s = validate(&scene).unwrap();
+    assert_eq!(s.image_size, (8, 6));
+    assert_eq!(s.image_sizes, vec![((8, 6), 2), ((10, 6), 1)]);
     assert!(
-        errs.iter()
-            .any(|e| e.starts_with("depths/00000001.pfm: depth map is 8x6 but expected 10x6")),
-        "{errs:?}"
+        s.notes
+            .iter()
+            .any(|n| n.contains("2 sizes: 8x6 (2), 10x6 (1)")),
+        "{:?}",
+        s.notes
+    );
+    assert!(
+        s.to_string().contains("images 8x6 and 1 other sizes"),
+        "{s}"
     );
 }
 

@@ -279,7 +279,15 @@ fn evaluate_run(
         }
         // The L1 baseline is trained on the soft-argmin, so that is its depth.
         let expectation = run.variant.loss == LossKind::L1;
-        predict_scene_as(&s.scene, &file, &out, run.train.device, None, expectation)?;
+        predict_scene_as(
+            &s.scene,
+            &file,
+            &out,
+            run.train.device,
+            None,
+            expectation,
+            true,
+        )?;
         let depth = awmvs_eval::eval_depth(&out.join("depth"), &s.scene, &eval.depth)
             .with_context(|| format!("depth metrics of {}", out.display()))?;
         let share = |k: f64| {
