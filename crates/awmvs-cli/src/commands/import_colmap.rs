@@ -1,15 +1,17 @@
 //! `awmvs import-colmap`: a COLMAP sparse model and its undistorted images → an MVSNet scene.
 
 use anyhow::{Context, Result};
-use awmvs_colmap::{DepthNum, ImportConfig, ModelFormat};
+use awmvs_colmap::{DepthNum, ImportConfig, ModelFormat, RangePoints};
 use std::path::{Path, PathBuf};
 
 /// Import a COLMAP sparse model and its undistorted images as an MVSNet scene.
 ///
 /// Import a COLMAP sparse model (cameras/images/points3D, .bin or .txt) with its undistorted
 /// images as an MVSNet scene: images/%08d.{jpg,png} (copied), cams/%08d_cam.txt (depth range =
-/// 1st–99th percentile of each image's 3-D points ± 5%), pair.txt (colmap2mvsnet score),
-/// image_names.txt (view id, COLMAP image id, name) and import.toml (the effective config).
+/// the z-depths of all 3-D points inside the image, isolated outliers trimmed, ± 10%),
+/// pair.txt (colmap2mvsnet score), image_names.txt (view id, COLMAP image id, name) and
+/// import.toml (the effective config; `--range-points observed --depth-margin 0
+/// --depth-outlier-gap 0` with `depth_percentiles_pct = [1, 99]` is colmap2mvsnet's range).
 /// View ids follow the sorted image names; images without 3-D points are skipped with a warning.
 /// Run `colmap image_undistorter --output_type COLMAP` first and pass dense/sparse and dense/images.
 #[derive(Debug, clap::Args)]
@@ -31,9 +33,18 @@ pub struct Args {
     /// inverse-depth rule: about one pixel of disparity per plane at the near end).
     #[arg(long)]
     pub depth_num: Option<DepthNum>,
-    /// Depth range margin, a fraction of the percentile range added on each side (default 0.05).
+    /// Which 3-D points bound each view's depth range: frustum (every point inside the image,
+    /// the default: far surfaces other views triangulated count) or observed (the image's own
+    /// points, colmap2mvsnet).
+    #[arg(long)]
+    pub range_points: Option<RangePoints>,
+    /// Depth range margin, a fraction of the range added on each side (default 0.1).
     #[arg(long)]
     pub depth_margin: Option<f64>,
+    /// Outlier trimming: the range stops at the first gap between sorted point depths wider
+    /// than this fraction of the middle 90%'s width (default 0.5; 0 keeps every point).
+    #[arg(long)]
+    pub depth_outlier_gap: Option<f64>,
     /// colmap2mvsnet's interval_scale: DEPTH_INTERVAL = (max − min)/(DEPTH_NUM − 1)/scale (default 1).
     #[arg(long)]
     pub interval_scale: Option<f64>,
@@ -58,8 +69,14 @@ impl Args {
         if let Some(v) = self.depth_num {
             cfg.depth_num = v;
         }
+        if let Some(v) = self.range_points {
+            cfg.depth_range_points = v;
+        }
         if let Some(v) = self.depth_margin {
             cfg.depth_margin = v;
+        }
+        if let Some(v) = self.depth_outlier_gap {
+            cfg.depth_outlier_gap = v;
         }
         if let Some(v) = self.interval_scale {
             cfg.interval_scale = v;
