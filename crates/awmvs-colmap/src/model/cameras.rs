@@ -6,10 +6,15 @@
 //! ```
 //! Binary: `u64` count, then per camera `u32` id, `i32` model id, `u64` width, `u64` height and
 //! the model's `f64` parameters, all little-endian.
+//!
+//! [`format_cameras_txt`] and [`encode_cameras_bin`] write what the parsers read, losslessly
+//! (floats in shortest round-trip form in text), so that the readers can be checked by round
+//! trips.
 
 use super::{Bytes, CameraModel, ColmapCamera, data_lines, parse_f64, parse_num, shorten};
 use awmvs_io::ParseError;
 use std::collections::BTreeMap;
+use std::fmt::Write as _;
 
 fn check(cam: &ColmapCamera) -> Result<(), String> {
     if cam.width == 0 || cam.height == 0 {
@@ -125,6 +130,51 @@ pub fn parse_cameras_bin(data: &[u8]) -> Result<BTreeMap<u32, ColmapCamera>, Par
     Ok(out)
 }
 
+/// The text of a `cameras.txt`: COLMAP's header comment, then one line per camera in id order,
+/// floats in shortest round-trip form, so that [`parse_cameras_txt`] reads back the same bits.
+/// Each camera must have `model.num_params()` parameters and a positive size, as the parsers
+/// guarantee; otherwise the text is written all the same and will not read back.
+pub fn format_cameras_txt(cameras: &BTreeMap<u32, ColmapCamera>) -> String {
+    let mut s = String::from(
+        "# Camera list with one line of data per camera:\n\
+         #   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n",
+    );
+    // Writing into a String cannot fail.
+    let _ = writeln!(s, "# Number of cameras: {}", cameras.len());
+    for cam in cameras.values() {
+        let _ = write!(
+            s,
+            "{} {} {} {}",
+            cam.id,
+            cam.model.name(),
+            cam.width,
+            cam.height
+        );
+        for p in &cam.params {
+            let _ = write!(s, " {p}");
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// The bytes of a `cameras.bin`, cameras in id order (the layout is in the module docs); what
+/// [`parse_cameras_bin`] reads back bit for bit, with the same requirements as
+/// [`format_cameras_txt`].
+pub fn encode_cameras_bin(cameras: &BTreeMap<u32, ColmapCamera>) -> Vec<u8> {
+    let mut d = (cameras.len() as u64).to_le_bytes().to_vec();
+    for cam in cameras.values() {
+        d.extend(cam.id.to_le_bytes());
+        d.extend(cam.model.id().to_le_bytes());
+        d.extend(cam.width.to_le_bytes());
+        d.extend(cam.height.to_le_bytes());
+        for p in &cam.params {
+            d.extend(p.to_le_bytes());
+        }
+    }
+    d
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -192,5 +242,19 @@ mod tests {
         bad[12] = 99;
         let e = parse_cameras_bin(&bad).unwrap_err();
         assert!(e.message.contains("model id 99"), "{e}");
+        assert_eq!(encode_cameras_bin(&cams), data);
+    }
+
+    #[test]
+    fn writers_round_trip_bit_for_bit() {
+        let text = "3 PINHOLE 640 480 500 510.25 -0 1e-300\n\
+                    7 OPENCV 100 80 90 91 50 40 0.1 -0.2 1e300 2.5e-10\n";
+        let cams = parse_cameras_txt(text).unwrap();
+        let written = format_cameras_txt(&cams);
+        assert!(written.starts_with("# Camera list"), "{written}");
+        let back = parse_cameras_txt(&written).unwrap();
+        assert_eq!(back, cams);
+        assert!(back[&3].params[2].is_sign_negative());
+        assert_eq!(parse_cameras_bin(&encode_cameras_bin(&cams)).unwrap(), cams);
     }
 }

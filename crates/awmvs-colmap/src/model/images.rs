@@ -11,10 +11,17 @@
 //! with spaces survive (COLMAP's own reader would cut them). Binary: `u64` count, then per image
 //! `u32` id, 4+3 `f64`, `u32` camera id, the NUL-terminated name, `u64` number of keypoints and
 //! per keypoint `f64` x, `f64` y, `u64` point id (`u64::MAX`, i.e. -1, for none).
+//!
+//! [`format_images_txt`] and [`encode_images_bin`] write a model back so that the parsers read
+//! the same [`ColmapImage`]s, which is what the round-trip checks need. [`ColmapImage`] keeps no
+//! keypoint coordinates and not which keypoints are unobserved, so the writers put every
+//! keypoint at (0, 0), the observed ones first (in order) and the unobserved ones (-1) after
+//! them: the files read back to the same images, but are not models to continue in COLMAP.
 
 use super::{Bytes, ColmapImage, parse_f64, parse_num, shorten};
 use awmvs_io::ParseError;
 use std::collections::BTreeMap;
+use std::fmt::Write as _;
 
 const NO_POINT: u64 = u64::MAX;
 
@@ -165,6 +172,105 @@ pub fn parse_images_bin(data: &[u8]) -> Result<BTreeMap<u32, ColmapImage>, Parse
     Ok(out)
 }
 
+/// Why `image` cannot be written in text (`text`) or binary form, if it cannot: an empty name,
+/// a name the format cannot hold (text: a line break or leading/trailing whitespace, as the
+/// name is the trimmed rest of its line; binary: a NUL byte, which ends it), or an observed
+/// point id of `u64::MAX` (COLMAP's "no point").
+fn unwritable(image: &ColmapImage, text: bool) -> Option<String> {
+    let name = &image.name;
+    let why = if name.is_empty() {
+        "an empty NAME"
+    } else if text && name.contains('\n') {
+        "a NAME with a line break"
+    } else if text && name.trim() != name {
+        "a NAME with leading or trailing whitespace"
+    } else if !text && name.contains('\0') {
+        "a NAME with a NUL byte"
+    } else if image.point3d_ids.contains(&NO_POINT) {
+        "an observed 3-D point id of 2^64-1 (COLMAP's 'no point')"
+    } else {
+        return None;
+    };
+    Some(format!(
+        "image {} ('{}') has {why}: cannot write it as {}",
+        image.id,
+        shorten(name),
+        if text { "text" } else { "binary" }
+    ))
+}
+
+/// `num_points2d` keypoints: the observed point ids in order, then `None` for the rest.
+fn keypoints(image: &ColmapImage) -> impl Iterator<Item = Option<u64>> + '_ {
+    let unobserved = image.num_points2d.saturating_sub(image.point3d_ids.len());
+    image
+        .point3d_ids
+        .iter()
+        .map(|&p| Some(p))
+        .chain(std::iter::repeat_n(None, unobserved))
+}
+
+/// The text of an `images.txt`: COLMAP's header comment, then two lines per image in id order
+/// (floats in shortest round-trip form), keypoints as the module docs say, so that
+/// [`parse_images_txt`] reads back the same images bit for bit. An error, naming the image, for
+/// an image the text cannot hold: an empty name or one with a line break or leading or trailing
+/// whitespace (possible in `images.bin`), or an observed point id of `u64::MAX`.
+pub fn format_images_txt(images: &BTreeMap<u32, ColmapImage>) -> Result<String, String> {
+    let mut s = String::from(
+        "# Image list with two lines of data per image:\n\
+         #   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n\
+         #   POINTS2D[] as (X, Y, POINT3D_ID)\n",
+    );
+    // Writing into a String cannot fail.
+    let _ = writeln!(s, "# Number of images: {}", images.len());
+    for image in images.values() {
+        if let Some(why) = unwritable(image, true) {
+            return Err(why);
+        }
+        let _ = write!(s, "{}", image.id);
+        for v in image.qvec.iter().chain(&image.tvec) {
+            let _ = write!(s, " {v}");
+        }
+        let _ = writeln!(s, " {} {}", image.camera_id, image.name);
+        let points: Vec<String> = keypoints(image)
+            .map(|p| match p {
+                Some(id) => format!("0 0 {id}"),
+                None => "0 0 -1".to_string(),
+            })
+            .collect();
+        s.push_str(&points.join(" "));
+        s.push('\n');
+    }
+    Ok(s)
+}
+
+/// The bytes of an `images.bin`, images in id order (the layout is in the module docs,
+/// keypoints as they say), which [`parse_images_bin`] reads back bit for bit. An error, naming
+/// the image, for an empty name, a name with a NUL byte (which would end it) or an observed
+/// point id of `u64::MAX` (which reads back as "no point").
+pub fn encode_images_bin(images: &BTreeMap<u32, ColmapImage>) -> Result<Vec<u8>, String> {
+    let mut d = (images.len() as u64).to_le_bytes().to_vec();
+    for image in images.values() {
+        if let Some(why) = unwritable(image, false) {
+            return Err(why);
+        }
+        d.extend(image.id.to_le_bytes());
+        for v in image.qvec.iter().chain(&image.tvec) {
+            d.extend(v.to_le_bytes());
+        }
+        d.extend(image.camera_id.to_le_bytes());
+        d.extend(image.name.as_bytes());
+        d.push(0);
+        let n = image.num_points2d.max(image.point3d_ids.len());
+        d.extend((n as u64).to_le_bytes());
+        for p in keypoints(image) {
+            d.extend(0f64.to_le_bytes());
+            d.extend(0f64.to_le_bytes());
+            d.extend(p.unwrap_or(NO_POINT).to_le_bytes());
+        }
+    }
+    Ok(d)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -253,5 +359,34 @@ mod tests {
         bad[at..at + 8].copy_from_slice(&(1u64 << 60).to_le_bytes());
         let e = parse_images_bin(&bad).unwrap_err();
         assert!(e.message.contains("truncated or garbled"), "{e}");
+    }
+
+    #[test]
+    fn writers_round_trip_and_refuse_what_the_format_cannot_hold() {
+        let images = parse_images_txt(TEXT).unwrap();
+        let written = format_images_txt(&images).unwrap();
+        assert_eq!(parse_images_txt(&written).unwrap(), images);
+        let bytes = encode_images_bin(&images).unwrap();
+        assert_eq!(parse_images_bin(&bytes).unwrap(), images);
+        // Observed keypoints first, then the unobserved one.
+        assert!(written.contains("\n0 0 77 0 0 77 0 0 -1\n"), "{written}");
+        let mut odd = images.clone();
+        if let Some(image) = odd.get_mut(&2) {
+            image.name = " b.png".into();
+        }
+        let e = format_images_txt(&odd).unwrap_err();
+        assert!(
+            e.contains("image 2 (' b.png') has a NAME with leading"),
+            "{e}"
+        );
+        assert_eq!(
+            parse_images_bin(&encode_images_bin(&odd).unwrap()).unwrap(),
+            odd
+        );
+        if let Some(image) = odd.get_mut(&2) {
+            image.name = "b\0.png".into();
+        }
+        let e = encode_images_bin(&odd).unwrap_err();
+        assert!(e.contains("NUL"), "{e}");
     }
 }

@@ -5,6 +5,9 @@
 //! [`ParseError`] (with the 1-based line for text) so that they can be tested without files;
 //! [`read_model`] attaches the file. Counts read from binary files are checked against the
 //! bytes left before anything is allocated, so a garbled file is an error, never an abort.
+//! Each module also has writers (`format_*_txt`, `encode_*_bin`) whose output the parsers read
+//! back to the same values, bit for bit, for round-trip checks (`fuzz/`); they write only what
+//! the model keeps, so keypoint coordinates and track elements are placeholders.
 
 pub mod cameras;
 pub mod images;
@@ -17,9 +20,11 @@ use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
-pub use cameras::{parse_cameras_bin, parse_cameras_txt};
-pub use images::{parse_images_bin, parse_images_txt};
-pub use points3d::{parse_points3d_bin, parse_points3d_txt};
+pub use cameras::{encode_cameras_bin, format_cameras_txt, parse_cameras_bin, parse_cameras_txt};
+pub use images::{encode_images_bin, format_images_txt, parse_images_bin, parse_images_txt};
+pub use points3d::{
+    encode_points3d_bin, format_points3d_txt, parse_points3d_bin, parse_points3d_txt,
+};
 
 /// COLMAP's camera models (`src/colmap/sensor/models.h`), with their ids and parameter counts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -6,10 +6,17 @@
 //! ```
 //! Binary: `u64` count, then per point `u64` id, 3 `f64`, 3 `u8`, `f64` error, `u64` track
 //! length and per element `u32` image id, `u32` keypoint index.
+//!
+//! [`format_points3d_txt`] and [`encode_points3d_bin`] write points back so that the parsers
+//! read the same [`ColmapPoint3D`]s, which is what the round-trip checks need.
+//! [`ColmapPoint3D`] keeps the track's length but not its elements, so the writers make every
+//! element `(0, 0)` (image 0, keypoint 0): the files read back to the same points, but are not
+//! models to continue in COLMAP.
 
 use super::{Bytes, ColmapPoint3D, data_lines, parse_f64, parse_num};
 use awmvs_io::ParseError;
 use std::collections::HashMap;
+use std::fmt::Write as _;
 
 fn insert(
     out: &mut HashMap<u64, ColmapPoint3D>,
@@ -112,6 +119,55 @@ pub fn parse_points3d_bin(data: &[u8]) -> Result<HashMap<u64, ColmapPoint3D>, Pa
     Ok(out)
 }
 
+/// The points in id order, for deterministic output.
+fn sorted(points: &HashMap<u64, ColmapPoint3D>) -> Vec<&ColmapPoint3D> {
+    let mut v: Vec<&ColmapPoint3D> = points.values().collect();
+    v.sort_by_key(|p| p.id);
+    v
+}
+
+/// The text of a `points3D.txt`: COLMAP's header comment, then one line per point in id order
+/// (floats in shortest round-trip form, track elements as the module docs say), so that
+/// [`parse_points3d_txt`] reads back the same points bit for bit. The map's keys are not
+/// written: each point is written under its own `id`, as the parsers key them.
+pub fn format_points3d_txt(points: &HashMap<u64, ColmapPoint3D>) -> String {
+    let mut s = String::from(
+        "# 3D point list with one line of data per point:\n\
+         #   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n",
+    );
+    // Writing into a String cannot fail.
+    let _ = writeln!(s, "# Number of points: {}", points.len());
+    for p in sorted(points) {
+        let [x, y, z] = p.xyz;
+        let [r, g, b] = p.rgb;
+        let _ = write!(s, "{} {x} {y} {z} {r} {g} {b} {}", p.id, p.error);
+        for _ in 0..p.track_len {
+            s.push_str(" 0 0");
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// The bytes of a `points3D.bin`, points in id order (the layout is in the module docs, track
+/// elements as they say), which [`parse_points3d_bin`] reads back bit for bit.
+pub fn encode_points3d_bin(points: &HashMap<u64, ColmapPoint3D>) -> Vec<u8> {
+    let mut d = (points.len() as u64).to_le_bytes().to_vec();
+    for p in sorted(points) {
+        d.extend(p.id.to_le_bytes());
+        for v in p.xyz {
+            d.extend(v.to_le_bytes());
+        }
+        d.extend(p.rgb);
+        d.extend(p.error.to_le_bytes());
+        d.extend((p.track_len as u64).to_le_bytes());
+        for _ in 0..p.track_len {
+            d.extend([0u8; 8]);
+        }
+    }
+    d
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -162,5 +218,20 @@ mod tests {
             e.message.contains("finite number (x of 3-D point 1 of 1)"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn writers_round_trip_bit_for_bit() {
+        let text = "4417 0.25 -1.5 5e-320 200 180 170 0.62 1 0 7 12\n\
+                    3 1e300 -0 3 0 0 0 0\n";
+        let pts = parse_points3d_txt(text).unwrap();
+        let written = format_points3d_txt(&pts);
+        // In id order, the track as placeholders of its length.
+        assert!(written.contains("\n3 1000"), "{written}");
+        assert!(written.ends_with(" 0.62 0 0 0 0\n"), "{written}");
+        let back = parse_points3d_txt(&written).unwrap();
+        assert_eq!(back, pts);
+        assert!(back[&3].xyz[1].is_sign_negative());
+        assert_eq!(parse_points3d_bin(&encode_points3d_bin(&pts)).unwrap(), pts);
     }
 }
