@@ -10,7 +10,9 @@
 //! COLMAP always writes it. The name is the rest of the first line after `CAMERA_ID`, so names
 //! with spaces survive (COLMAP's own reader would cut them). Binary: `u64` count, then per image
 //! `u32` id, 4+3 `f64`, `u32` camera id, the NUL-terminated name, `u64` number of keypoints and
-//! per keypoint `f64` x, `f64` y, `u64` point id (`u64::MAX`, i.e. -1, for none).
+//! per keypoint `f64` x, `f64` y, `u64` point id (`u64::MAX`, i.e. -1, for none). Text may
+//! write none as `-1` or as `18446744073709551615` (`u64::MAX`), so that a value means the same
+//! in both formats.
 //!
 //! [`format_images_txt`] and [`encode_images_bin`] write a model back so that the parsers read
 //! the same [`ColmapImage`]s, which is what the round-trip checks need. [`ColmapImage`] keeps no
@@ -79,6 +81,16 @@ pub fn parse_images_txt(text: &str) -> Result<BTreeMap<u32, ColmapImage>, ParseE
                 "expected NAME after CAMERA_ID, found end of line",
             ));
         }
+        if name.contains('\0') {
+            // No file name holds one, and images.bin could not: it ends the name there.
+            return Err(ParseError::at(
+                line,
+                format!(
+                    "expected NAME of image {id} as a file name, found a NUL character in '{}'",
+                    shorten(&name.replace('\0', "\\0"))
+                ),
+            ));
+        }
         let Some((pline, points)) = lines.next() else {
             return Err(ParseError::at(
                 line + 1,
@@ -109,7 +121,10 @@ pub fn parse_images_txt(text: &str) -> Result<BTreeMap<u32, ColmapImage>, ParseE
                 pline,
                 &format!("POINT3D_ID of point {} (an integer or -1)", k + 1),
             )?;
-            point3d_ids.push(pid);
+            // COLMAP's "no point" as an unsigned number, as images.bin stores it: also none.
+            if pid != NO_POINT {
+                point3d_ids.push(pid);
+            }
         }
         let image = ColmapImage {
             id,
@@ -317,6 +332,15 @@ mod tests {
         assert!(e.message.contains("a number (TX), found 'O.5'"), "{e}");
         let e = parse_images_txt("1 1 0 0 0 0 0 0 3\n\n").unwrap_err();
         assert!(e.message.contains("expected NAME"), "{e}");
+        // Found by the images_txt fuzzer: images.bin cannot hold it.
+        let e = parse_images_txt("\n1 9 0 0 0 1 3 5 1 a\0b\n\n").unwrap_err();
+        assert_eq!(e.line, Some(2), "{e}");
+        assert!(e.message.contains("NUL character in 'a\\0b'"), "{e}");
+        // Found by the images_txt fuzzer: u64::MAX is "no point" in images.bin, so here too.
+        let images =
+            parse_images_txt("9 1 0 0 0 0 0 0 3 a\n5 5 18446744073709551615 1 2 7\n").unwrap();
+        assert_eq!(images[&9].point3d_ids, vec![7]);
+        assert_eq!(images[&9].num_points2d, 2);
     }
 
     fn record(id: u32, name: &str, points: &[(f64, f64, u64)]) -> Vec<u8> {
