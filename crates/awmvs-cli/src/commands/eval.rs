@@ -23,8 +23,11 @@ pub struct Args {
 pub enum What {
     /// Depth maps: per view and overall coverage, mean/median |error|, and the share of
     /// GT-valid pixels within absolute thresholds and within multiples of the depth interval
-    /// (a missing prediction is a miss). Predictions are PRED_DIR/NNNNNNNN.pfm (or
-    /// PRED_DIR/depth_est/NNNNNNNN.pfm), matched to views by id, at the GT resolution.
+    /// (a missing prediction is a miss). Predictions are PRED_DIR/NNNNNNNN.pfm (or in
+    /// PRED_DIR/depth/ or PRED_DIR/depth_est/), matched to views by id, at any resolution: one
+    /// of another size or crop is scored on its own pixels, each mapped onto the GT through its
+    /// camera (cams/NNNNNNNN_cam.txt beside its folder) and the scene's, the GT interpolated
+    /// there (GT depth edges and holes left out).
     Depth(DepthArgs),
     /// Point clouds, DTU protocol: thin PRED to a minimum spacing (random greedy order, seeded),
     /// accuracy = mean PRED→GT distance below --max-dist (inside the observability mask when
@@ -35,7 +38,7 @@ pub enum What {
 
 #[derive(Debug, clap::Args)]
 pub struct DepthArgs {
-    /// Folder of predicted depth maps (NNNNNNNN.pfm, or a depth_est/ subfolder of them).
+    /// Folder of predicted depth maps (NNNNNNNN.pfm, or a depth/ or depth_est/ subfolder of them).
     pub pred_dir: PathBuf,
     /// The scene folder with the GT depth maps and cameras.
     pub scene: PathBuf,
