@@ -235,19 +235,32 @@ fn sample_gt(gt: &DepthMap, x: f64, y: f64, edge_rel: f64) -> Option<f64> {
     (hi - lo <= edge_rel * lo).then_some(acc)
 }
 
-/// `(pred, gt)` depth pairs to score: pixel by pixel when the prediction has the GT's size and
-/// no camera that says otherwise, else the GT sampled at each predicted pixel (module docs).
-/// Each entry is `(GT depth, prediction if valid)` for every pixel where the GT is defined.
+/// The depths to score on one grid.
+struct Paired {
+    /// `(GT depth, prediction if valid)` for every pixel where the GT is defined.
+    pairs: Vec<(f32, Option<f32>)>,
+    /// The grid's size.
+    dims: (usize, usize),
+    /// Whether the GT was sampled at the prediction's pixels.
+    resampled: bool,
+}
+
+/// The depths to score: pixel by pixel when the prediction has the GT's size and no camera
+/// that says otherwise, else the GT sampled at each predicted pixel (module docs).
 fn paired_depths(
     id: usize,
     gt_view: &GtView,
     gt: &DepthMap,
     pred: Option<(&Path, DepthMap)>,
     cfg: &DepthEvalConfig,
-) -> Result<(Vec<(f32, Option<f32>)>, (usize, usize), bool), EvalError> {
+) -> Result<Paired, EvalError> {
     let Some((pred_path, pred)) = pred else {
         let pairs = gt.data().iter().map(|&g| (g, None)).collect();
-        return Ok((pairs, gt.dims(), false));
+        return Ok(Paired {
+            pairs,
+            dims: gt.dims(),
+            resampled: false,
+        });
     };
     let valid = |p: f32| DepthMap::is_valid_depth(p).then_some(p);
     let cam_file = prediction_camera_file(pred_path, id);
@@ -269,7 +282,11 @@ fn paired_depths(
             .zip(pred.data())
             .map(|(&g, &p)| (g, valid(p)))
             .collect();
-        return Ok((pairs, gt.dims(), false));
+        return Ok(Paired {
+            pairs,
+            dims: gt.dims(),
+            resampled: false,
+        });
     }
     let (Some(pred_cam), Some(cam_file)) = (pred_cam, cam_file) else {
         return Err(EvalError::SizeMismatch {
@@ -309,7 +326,11 @@ fn paired_depths(
             }
         }
     }
-    Ok((pairs, (w, h), true))
+    Ok(Paired {
+        pairs,
+        dims: (w, h),
+        resampled: true,
+    })
 }
 
 fn eval_view(
@@ -325,7 +346,11 @@ fn eval_view(
         Some(p) => Some((p, read_depth_pfm(p)?)),
         None => None,
     };
-    let (pairs, (width, height), resampled_gt) = paired_depths(id, gt_view, &gt, pred, cfg)?;
+    let Paired {
+        pairs,
+        dims: (width, height),
+        resampled: resampled_gt,
+    } = paired_depths(id, gt_view, &gt, pred, cfg)?;
     let mut gt_valid = 0usize;
     let mut errors = Vec::new();
     let mut sum_err = 0.0f64;
