@@ -2,7 +2,6 @@
 
 mod commands;
 mod progress;
-mod weights;
 
 use awmvs_core::alloc::CountingAlloc;
 use clap::{Parser, Subcommand};

@@ -6,44 +6,9 @@
 #[path = "../../../fuzz/src/colmap_checks.rs"]
 mod colmap_checks;
 
-use std::path::{Path, PathBuf};
-
-fn fuzz_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz")
-}
-
-/// The files of `fuzz/<kind>/<target>/`, sorted (none if the folder does not exist).
-fn files(kind: &str, target: &str) -> Vec<PathBuf> {
-    let dir = fuzz_dir().join(kind).join(target);
-    let Ok(entries) = std::fs::read_dir(&dir) else {
-        return Vec::new();
-    };
-    let mut v: Vec<PathBuf> = entries
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.is_file() && p.file_name().is_some_and(|n| n != ".gitkeep"))
-        .collect();
-    v.sort();
-    v
-}
-
-fn replay(target: &str, check: fn(&[u8]) -> bool) {
-    let seeds = files("seeds", target);
-    assert!(
-        !seeds.is_empty(),
-        "no seeds for {target} under {}",
-        fuzz_dir().display()
-    );
-    for path in &seeds {
-        let bytes = std::fs::read(path).unwrap();
-        assert!(check(&bytes), "seed {} does not parse", path.display());
-    }
-    for path in files("regressions", target) {
-        let bytes = std::fs::read(&path).unwrap();
-        // The check's own panic message is printed first; this names the input.
-        let result = std::panic::catch_unwind(|| check(&bytes));
-        assert!(result.is_ok(), "regression input {} fails", path.display());
-    }
-}
+#[path = "../../../fuzz/src/replay.rs"]
+mod replay;
+use replay::replay;
 
 #[test]
 fn cameras_txt() {

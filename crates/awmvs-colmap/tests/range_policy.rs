@@ -11,6 +11,7 @@ use awmvs_colmap::import::depth_range_of;
 use awmvs_colmap::{RangePoints, range_depths};
 use awmvs_core::{Camera, DVec2, DVec3, DepthMap, RgbImage};
 use awmvs_synth::SynthConfig;
+use awmvs_synth::gt::sees;
 
 /// A deterministic uniform number in [0, 1) from two integers (splitmix64).
 fn uniform(a: u64, b: u64) -> f64 {
@@ -34,21 +35,6 @@ fn texture(img: &RgbImage, c: usize, r: usize) -> f64 {
     let gx = grey(c + 1, r) - grey(c.saturating_sub(1), r);
     let gy = grey(c, r + 1) - grey(c, r.saturating_sub(1));
     (gx * gx + gy * gy).sqrt()
-}
-
-/// Whether `cam` sees `p` (inside its image, depth-consistent with its GT within 1%).
-fn sees(cam: &Camera, depth: &DepthMap, p: DVec3) -> bool {
-    let Some((px, z)) = cam.project(p) else {
-        return false;
-    };
-    let (c, r) = (px.x.round(), px.y.round());
-    if c < 0.0 || r < 0.0 {
-        return false;
-    }
-    match depth.get(c as usize, r as usize) {
-        Some(&d) if DepthMap::is_valid_depth(d) => (f64::from(d) - z).abs() <= 0.01 * z,
-        _ => false,
-    }
 }
 
 struct SparseCase {
@@ -102,7 +88,14 @@ fn sparse_case(seed: u64, outliers: usize) -> SparseCase {
     let mut visible: Vec<Vec<u32>> = (0..cfg.num_views)
         .map(|v| {
             (0..positions.len() as u32)
-                .filter(|&i| sees(&scene.cameras[v], &scene.depths[v], positions[i as usize]))
+                .filter(|&i| {
+                    sees(
+                        &scene.cameras[v],
+                        &scene.depths[v],
+                        positions[i as usize],
+                        0.01,
+                    )
+                })
                 .collect()
         })
         .collect();

@@ -7,13 +7,14 @@
 //! synthetic scene has no millimetres.
 
 use crate::commands::info;
-use crate::commands::predict::{PredictFile, predict_scene};
+use crate::commands::predict::predict_scene;
 use crate::commands::reconstruct::fuse_folder;
 use anyhow::{Context, Result};
 use awmvs_core::colormap::colorize_depth;
 use awmvs_eval::{DepthEvalConfig, DepthReport, PointEvalConfig, PointReport};
 use awmvs_net::DeviceKind;
 use awmvs_net::predict::DepthMethod;
+use awmvs_pipeline::{PipelineConfig, PredictRun, Weights};
 use awmvs_synth::SynthConfig;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -184,14 +185,14 @@ pub fn run(args: Args) -> Result<()> {
     }
     let scene = info::load(&scene_dir, &info::LayoutArgs::default())?;
 
-    let mut file = PredictFile::default();
+    let mut file = PipelineConfig::default();
     file.predict.views = args.views_per_sample;
     file.predict.depth_num = args.depth_num;
     file.predict.validate()?;
-    file.weights = match &args.weights {
-        Some(w) => w.display().to_string(),
-        None => crate::weights::BUILTIN.into(),
-    };
+    file.weights = Some(match &args.weights {
+        Some(w) => Weights::File(w.clone()),
+        None => Weights::Builtin,
+    });
     // Thresholds in units of the mean depth interval of the scene's cam files (the range over
     // `cfg.depth_num` planes), the unit `eval depth` counts intervals in.
     let unit = synth
@@ -217,10 +218,15 @@ pub fn run(args: Args) -> Result<()> {
         let mut f = file.clone();
         f.predict.method = method;
         if method == DepthMethod::PlaneSweep {
-            f.weights = "none".into();
+            f.weights = Some(Weights::None);
         }
         tracing::info!("{name}: predicting {} views", scene.files.views.len());
-        predict_scene(&scene, &f, &dir, args.device, None, true)?;
+        let run = PredictRun {
+            device: args.device,
+            overwrite: true,
+            ..PredictRun::default()
+        };
+        predict_scene(&scene, &f, &dir, &run)?;
         let depth = awmvs_eval::eval_depth(&dir, &scene, &depth_cfg)
             .with_context(|| format!("evaluating the depth maps of {}", dir.display()))?;
         write_json(&dir.join("eval_depth.json"), &serde_json::to_value(&depth)?)?;

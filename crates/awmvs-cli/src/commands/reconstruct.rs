@@ -2,9 +2,7 @@
 
 use crate::progress;
 use anyhow::{Context, Result};
-use awmvs_fusion::{
-    FusionConfig, FusionResult, fuse_scene, load_views, progress_steps, write_outputs,
-};
+use awmvs_fusion::{FusionConfig, FusionResult};
 use std::path::Path;
 
 /// Predict depth maps and fuse them into a point cloud (predict + fuse, one config).
@@ -23,20 +21,15 @@ pub struct Args {
     pub conf_threshold: Option<f32>,
 }
 
-/// Filters and fuses the predictions under `out` (see `awmvs fuse`), writing its outputs.
+/// [`awmvs_pipeline::fuse_folder`] with a progress bar.
 pub fn fuse_folder(out: &Path, cfg: &FusionConfig) -> Result<FusionResult> {
-    let loaded =
-        load_views(out).with_context(|| format!("reading the views of {}", out.display()))?;
-    for note in &loaded.notes {
-        tracing::warn!("{note}");
-    }
-    let pb = progress::bar(progress_steps(loaded.views.len(), cfg) as u64, "fusing");
-    let result = fuse_scene(&loaded.views, cfg, &|done| pb.set_position(done as u64));
+    let pb = progress::bar(0, "fusing");
+    let result =
+        awmvs_pipeline::fuse_folder(out, cfg, &|steps| pb.set_length(steps as u64), &|done| {
+            pb.set_position(done as u64)
+        });
     pb.finish_and_clear();
-    let result = result.with_context(|| format!("fusing the views of {}", out.display()))?;
-    write_outputs(out, &result, cfg)
-        .with_context(|| format!("writing the results under {}", out.display()))?;
-    Ok(result)
+    result.with_context(|| format!("fusing the views of {}", out.display()))
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -49,14 +42,7 @@ pub fn run(args: Args) -> Result<()> {
         .context("fusion config (after the command-line flags)")?;
     let p = &args.predict;
     let scene = super::info::load(&p.scene, &p.layout)?;
-    super::predict::predict_scene(
-        &scene,
-        &file,
-        &p.out,
-        p.device,
-        p.only.as_deref(),
-        p.overwrite,
-    )?;
+    super::predict::predict_scene(&scene, &file, &p.out, &p.run_options())?;
     let result = fuse_folder(&p.out, &file.fusion)?;
     print!("{}", result.summary());
     println!(

@@ -16,7 +16,7 @@ pub mod config;
 pub mod report;
 
 use crate::commands::info::LayoutArgs;
-use crate::commands::predict::{PredictFile, predict_scene_as};
+use crate::commands::predict::predict_scene;
 use crate::commands::reconstruct::fuse_folder;
 use crate::commands::train as train_cmd;
 use crate::progress;
@@ -26,6 +26,7 @@ use awmvs_net::data::{SceneSource, ValSplit};
 use awmvs_net::loss::LossKind;
 use awmvs_net::train::checkpoint::{self, MODEL_FILE};
 use awmvs_net::train::{DataConfig, Event, RunOutcome, TrainConfig, TrainData, Trainer};
+use awmvs_pipeline::{PipelineConfig, PipelineError, PredictRun, Weights};
 use config::{AblateConfig, EvalSettings, Variant};
 use indicatif::MultiProgress;
 use report::{Metrics, Provenance, RunEval, SceneResult, VariantSummary};
@@ -262,11 +263,11 @@ fn evaluate_run(
     scenes: &[EvalScene],
 ) -> Result<RunEval> {
     let t0 = Instant::now();
-    let file = PredictFile {
+    let file = PipelineConfig {
         predict: eval.predict.clone(),
         net: run.train.net.clone(),
         fusion: eval.fusion.clone(),
-        weights: checkpoint.join(MODEL_FILE).display().to_string(),
+        weights: Some(Weights::File(checkpoint.join(MODEL_FILE))),
     };
     let mut results = Vec::new();
     for s in scenes {
@@ -279,15 +280,13 @@ fn evaluate_run(
         }
         // The L1 baseline is trained on the soft-argmin, so that is its depth.
         let expectation = run.variant.loss == LossKind::L1;
-        predict_scene_as(
-            &s.scene,
-            &file,
-            &out,
-            run.train.device,
-            None,
+        let options = PredictRun {
+            device: run.train.device,
             expectation,
-            true,
-        )?;
+            overwrite: true,
+            only: None,
+        };
+        predict_scene(&s.scene, &file, &out, &options)?;
         let depth = awmvs_eval::eval_depth(&out.join("depth"), &s.scene, &eval.depth)
             .with_context(|| format!("depth metrics of {}", out.display()))?;
         let share = |k: f64| {
@@ -301,8 +300,8 @@ fn evaluate_run(
         // Nothing passing the filters is a result (an empty cloud), not a failure.
         let fused = match fuse_folder(&out, &eval.fusion) {
             Ok(f) => Some(f),
-            Err(e) => match e.downcast_ref::<FusionError>() {
-                Some(FusionError::NothingLeft(why)) => {
+            Err(e) => match e.downcast_ref::<PipelineError>() {
+                Some(PipelineError::Fusion(FusionError::NothingLeft(why))) => {
                     tracing::warn!("{}: held-out scene {}: {why}", run.name(), s.index);
                     None
                 }

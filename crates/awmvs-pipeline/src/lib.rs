@@ -1,0 +1,20 @@
+//! awmvs-pipeline: the stages above the network and the fusion, as library calls that the
+//! commands (`predict`, `reconstruct`, `fuse`, `demo`, `ablate`) adapt.
+//!
+//! - [`Weights`]: which parameters the network runs with (built in, a file, random, none).
+//! - [`PipelineConfig`]: one config for predict and fuse (`OUT/predict.toml`).
+//! - [`predict_scene`]: a depth and confidence map per view of a scene into a prediction
+//!   folder, resuming an interrupted run; progress through a callback.
+//! - [`fuse_folder`]: filters and fuses a prediction folder into `points.ply`.
+
+pub mod config;
+pub mod error;
+pub mod fuse;
+pub mod predict;
+pub mod weights;
+
+pub use config::PipelineConfig;
+pub use error::PipelineError;
+pub use fuse::fuse_folder;
+pub use predict::{PredictEvent, PredictRun, predict_scene};
+pub use weights::{BUILTIN_BYTES, BUILTIN_NAME, Weights, load_net};
