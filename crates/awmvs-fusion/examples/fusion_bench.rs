@@ -20,8 +20,8 @@
 //! and once on the default rayon pool (all cores; `RAYON_NUM_THREADS` overrides).
 
 use awmvs_core::{DepthMap, Grid, RgbImage};
-use awmvs_fusion::layout::{cam_path, confidence_path, depth_path, image_paths, pair_path};
 use awmvs_fusion::{FusionConfig, FusionView, MASK_FINAL, fuse_view, load_views};
+use awmvs_io::PredictionFolder;
 use awmvs_io::{
     DepthLine, MvsCam, PairEntry, PairList, write_atomic, write_cam, write_pair, write_pfm,
     write_png_rgb8,
@@ -102,9 +102,9 @@ fn make_data(dir: &Path, w: usize, h: usize) -> Result<(), Error> {
     );
     for v in 0..VIEWS {
         let (depth, conf) = corrupt(v, &scene.depths[v]);
-        write_pfm(&depth_path(dir, v), &depth)?;
-        write_pfm(&confidence_path(dir, v), &conf)?;
-        write_png_rgb8(&image_paths(dir, v)[0], &scene.images[v])?;
+        write_pfm(&PredictionFolder::new(dir).depth(v), &depth)?;
+        write_pfm(&PredictionFolder::new(dir).confidence(v), &conf)?;
+        write_png_rgb8(&PredictionFolder::new(dir).image(v), &scene.images[v])?;
         write_ppm(
             &dir.join("ppm").join(format!("{v:08}.ppm")),
             &scene.images[v],
@@ -116,7 +116,7 @@ fn make_data(dir: &Path, w: usize, h: usize) -> Result<(), Error> {
                 interval: (scene.depth_ranges[v].max() - scene.depth_ranges[v].min()) / 191.0,
             },
         };
-        write_cam(&cam_path(dir, v), &cam)?;
+        write_cam(&PredictionFolder::new(dir).cam(v), &cam)?;
     }
     // Every view lists all others, best pair score first (views without a score last).
     let entries = (0..VIEWS)
@@ -130,7 +130,7 @@ fn make_data(dir: &Path, w: usize, h: usize) -> Result<(), Error> {
             PairEntry { ref_id: v, sources }
         })
         .collect();
-    write_pair(&pair_path(dir), &PairList { entries })?;
+    write_pair(&PredictionFolder::new(dir).pair(), &PairList { entries })?;
     Ok(())
 }
 
@@ -205,7 +205,7 @@ fn main() -> Result<(), Error> {
     );
     for (w, h) in sizes {
         let dir = out.join(format!("{w}x{h}"));
-        if !pair_path(&dir).is_file() {
+        if !PredictionFolder::new(&dir).pair().is_file() {
             eprintln!("  writing inputs to {}", dir.display());
             make_data(&dir, w, h)?;
         }

@@ -4,9 +4,6 @@
 use crate::FusionError;
 use serde::{Deserialize, Serialize};
 
-/// File name of the effective config written beside the outputs.
-pub const CONFIG_FILE: &str = "fusion.toml";
-
 /// How consistent depths are selected and merged.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

@@ -1,60 +1,16 @@
-//! The folder `awmvs fuse OUT` reads (what `awmvs predict` writes) and the files it writes.
-//! See the crate docs for the layout.
+//! The folder `awmvs fuse OUT` reads (what `awmvs predict` writes) and the files it writes,
+//! through [`PredictionFolder`], which owns the layout.
 
 use crate::FusionError;
-use crate::config::{CONFIG_FILE, FusionConfig, PlyEncoding};
+use crate::config::{FusionConfig, PlyEncoding};
 use crate::fuse::{FusionResult, FusionView, MASK_FINAL, MASK_GEO, MASK_PHOTO};
 use awmvs_core::Grid;
 use awmvs_io::{
-    CamFormat, PlyFormat, read_cam, read_depth_pfm, read_pair, read_rgb8, write_atomic, write_ply,
-    write_png_gray8,
+    CamFormat, PlyFormat, PredictionFolder, read_cam, read_depth_pfm, read_pair, read_rgb8,
+    write_atomic, write_ply, write_png_gray8,
 };
 use rayon::prelude::*;
-use std::path::{Path, PathBuf};
-
-/// `OUT/depth/%08d.pfm`: the depth map of view `id`.
-pub fn depth_path(out: &Path, id: usize) -> PathBuf {
-    out.join("depth").join(format!("{id:08}.pfm"))
-}
-
-/// `OUT/confidence/%08d.pfm`: its confidence (optional).
-pub fn confidence_path(out: &Path, id: usize) -> PathBuf {
-    out.join("confidence").join(format!("{id:08}.pfm"))
-}
-
-/// `OUT/cams/%08d_cam.txt`: its camera at the depth map's resolution.
-pub fn cam_path(out: &Path, id: usize) -> PathBuf {
-    out.join("cams").join(format!("{id:08}_cam.txt"))
-}
-
-/// `OUT/images/%08d.png` (or `.jpg`): its image at the depth map's resolution (optional).
-pub fn image_paths(out: &Path, id: usize) -> [PathBuf; 2] {
-    let dir = out.join("images");
-    [
-        dir.join(format!("{id:08}.png")),
-        dir.join(format!("{id:08}.jpg")),
-    ]
-}
-
-/// `OUT/pair.txt`.
-pub fn pair_path(out: &Path) -> PathBuf {
-    out.join("pair.txt")
-}
-
-/// `OUT/points.ply`: the fused cloud.
-pub fn points_path(out: &Path) -> PathBuf {
-    out.join("points.ply")
-}
-
-/// `OUT/masks/%08d_{kind}.png` with `kind` one of `photo`, `geo`, `final`.
-pub fn mask_path(out: &Path, id: usize, kind: &str) -> PathBuf {
-    out.join("masks").join(format!("{id:08}_{kind}.png"))
-}
-
-/// `OUT/fusion.toml`: the effective config.
-pub fn config_path(out: &Path) -> PathBuf {
-    out.join(CONFIG_FILE)
-}
+use std::path::Path;
 
 /// The views of a folder, read and checked, and notes about optional files that are absent.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,28 +20,27 @@ pub struct LoadedViews {
     pub notes: Vec<String>,
 }
 
-/// Ids of `dir/%08d.pfm` files (any all-digit stem), sorted.
-fn list_depth_ids(dir: &Path) -> Result<Vec<usize>, FusionError> {
+/// Ids of the folder's depth maps, sorted; a missing `depth/` is an error saying what it is.
+fn list_depth_ids(folder: &PredictionFolder) -> Result<Vec<usize>, FusionError> {
+    let dir = folder.root().join("depth");
     if !dir.is_dir() {
         return Err(FusionError::Missing {
-            path: dir.to_path_buf(),
+            path: dir,
             what: "the depth maps folder (depth/%08d.pfm, written by `awmvs predict`)".into(),
         });
     }
-    let mut ids: Vec<usize> = awmvs_io::numbered_files(dir, ".pfm")?
-        .into_iter()
-        .filter_map(|(id, _)| id)
-        .collect();
-    ids.sort_unstable();
-    ids.dedup();
-    Ok(ids)
+    Ok(folder.ids()?)
 }
 
-fn load_view(out: &Path, id: usize, sources: Vec<usize>) -> Result<FusionView, FusionError> {
-    let dpath = depth_path(out, id);
+fn load_view(
+    out: &PredictionFolder,
+    id: usize,
+    sources: Vec<usize>,
+) -> Result<FusionView, FusionError> {
+    let dpath = out.depth(id);
     let depth = read_depth_pfm(&dpath)?;
     let (w, h) = depth.dims();
-    let cpath = cam_path(out, id);
+    let cpath = out.cam(id);
     if !cpath.is_file() {
         return Err(FusionError::Missing {
             path: cpath,
@@ -95,7 +50,7 @@ fn load_view(out: &Path, id: usize, sources: Vec<usize>) -> Result<FusionView, F
         });
     }
     let camera = read_cam(&cpath, CamFormat::Mvsnet)?.camera;
-    let qpath = confidence_path(out, id);
+    let qpath = out.confidence(id);
     let confidence = if qpath.is_file() {
         let conf = read_depth_pfm(&qpath)?;
         if conf.dims() != (w, h) {
@@ -113,7 +68,7 @@ fn load_view(out: &Path, id: usize, sources: Vec<usize>) -> Result<FusionView, F
     } else {
         None
     };
-    let image = match image_paths(out, id).into_iter().find(|p| p.is_file()) {
+    let image = match out.image_candidates(id).into_iter().find(|p| p.is_file()) {
         Some(p) => Some(read_rgb8(&p)?),
         None => None,
     };
@@ -131,14 +86,15 @@ fn load_view(out: &Path, id: usize, sources: Vec<usize>) -> Result<FusionView, F
 /// `depth/*.pfm`; each needs its `cams/` file; `confidence/` and `images/` are optional;
 /// `pair.txt` gives the sources. Views load in parallel.
 pub fn load_views(out: &Path) -> Result<LoadedViews, FusionError> {
-    let ids = list_depth_ids(&out.join("depth"))?;
+    let folder = PredictionFolder::new(out);
+    let ids = list_depth_ids(&folder)?;
     if ids.len() < 2 {
         return Err(FusionError::TooFewViews {
             found: ids.len(),
             dir: Some(out.join("depth")),
         });
     }
-    let ppath = pair_path(out);
+    let ppath = folder.pair();
     if !ppath.is_file() {
         return Err(FusionError::Missing {
             path: ppath,
@@ -153,7 +109,7 @@ pub fn load_views(out: &Path) -> Result<LoadedViews, FusionError> {
                 .get(id)
                 .map(|e| e.sources.iter().map(|&(s, _)| s).collect())
                 .unwrap_or_default();
-            load_view(out, id, sources)
+            load_view(&folder, id, sources)
         })
         .collect::<Result<Vec<_>, _>>()?;
     let mut notes = Vec::new();
@@ -166,7 +122,7 @@ pub fn load_views(out: &Path) -> Result<LoadedViews, FusionError> {
         notes.push(format!(
             "view(s) {} have no entry in {}: they serve only as sources",
             no_pair.join(", "),
-            pair_path(out).display()
+            ppath.display()
         ));
     }
     let unpredicted = pairs
@@ -212,7 +168,8 @@ pub fn write_outputs(
         PlyEncoding::Binary => PlyFormat::BinaryLittleEndian,
         PlyEncoding::Ascii => PlyFormat::Ascii,
     };
-    write_ply(&points_path(out), &result.cloud, format)?;
+    let folder = PredictionFolder::new(out);
+    write_ply(&folder.points(), &result.cloud, format)?;
     if cfg.write_masks {
         result.views.par_iter().zip(&result.masks).try_for_each(
             |(v, m)| -> Result<(), FusionError> {
@@ -221,14 +178,14 @@ pub fn write_outputs(
                     ("geo", MASK_GEO),
                     ("final", MASK_FINAL),
                 ] {
-                    write_png_gray8(&mask_path(out, v.id, kind), &mask_image(m, bit))?;
+                    write_png_gray8(&folder.mask(v.id, kind), &mask_image(m, bit))?;
                 }
                 Ok(())
             },
         )?;
     }
     let text = cfg.to_toml()?;
-    let cpath = config_path(out);
+    let cpath = folder.fusion_config();
     write_atomic(&cpath, |w| w.write_all(text.as_bytes()))?;
     Ok(())
 }

@@ -3,10 +3,8 @@
 mod common;
 
 use awmvs_core::Grid;
-use awmvs_fusion::layout::{
-    cam_path, confidence_path, depth_path, image_paths, mask_path, pair_path, points_path,
-};
 use awmvs_fusion::{FusionConfig, FusionError, FusionView, fuse_scene, load_views, write_outputs};
+use awmvs_io::PredictionFolder;
 use awmvs_io::{
     DepthLine, MvsCam, PairEntry, PairList, read_gray16, read_ply, write_cam, write_pair,
     write_pfm, write_png_rgb8,
@@ -17,12 +15,12 @@ use std::path::Path;
 /// Writes `views` in the layout `awmvs fuse` reads.
 fn write_folder(out: &Path, views: &[FusionView], confidence: bool, images: bool) {
     for v in views {
-        write_pfm(&depth_path(out, v.id), &v.depth).unwrap();
+        write_pfm(&PredictionFolder::new(out).depth(v.id), &v.depth).unwrap();
         if confidence && let Some(c) = &v.confidence {
-            write_pfm(&confidence_path(out, v.id), c).unwrap();
+            write_pfm(&PredictionFolder::new(out).confidence(v.id), c).unwrap();
         }
         if images && let Some(img) = &v.image {
-            write_png_rgb8(&image_paths(out, v.id)[0], img).unwrap();
+            write_png_rgb8(&PredictionFolder::new(out).image(v.id), img).unwrap();
         }
         let cam = MvsCam {
             camera: v.camera,
@@ -31,7 +29,7 @@ fn write_folder(out: &Path, views: &[FusionView], confidence: bool, images: bool
                 interval: 0.01,
             },
         };
-        write_cam(&cam_path(out, v.id), &cam).unwrap();
+        write_cam(&PredictionFolder::new(out).cam(v.id), &cam).unwrap();
     }
     let pairs = PairList {
         entries: views
@@ -42,7 +40,7 @@ fn write_folder(out: &Path, views: &[FusionView], confidence: bool, images: bool
             })
             .collect(),
     };
-    write_pair(&pair_path(out), &pairs).unwrap();
+    write_pair(&PredictionFolder::new(out).pair(), &pairs).unwrap();
 }
 
 fn err_text(e: FusionError) -> String {
@@ -62,17 +60,17 @@ fn folder_round_trip_writes_cloud_masks_and_config() {
     let cfg = FusionConfig::default();
     let r = fuse_scene(&loaded.views, &cfg, &|_| {}).unwrap();
     write_outputs(out, &r, &cfg).unwrap();
-    let cloud = read_ply(&points_path(out)).unwrap();
+    let cloud = read_ply(&PredictionFolder::new(out).points()).unwrap();
     assert_eq!(cloud, r.cloud);
     assert_eq!(cloud.scalars[0].0, "num_views");
-    let head = std::fs::read(points_path(out)).unwrap();
+    let head = std::fs::read(PredictionFolder::new(out).points()).unwrap();
     assert!(head.starts_with(b"ply\nformat binary_little_endian 1.0\n"));
     for v in 0..4 {
         for kind in ["photo", "geo", "final"] {
-            let m = read_gray16(&mask_path(out, v, kind)).unwrap();
+            let m = read_gray16(&PredictionFolder::new(out).mask(v, kind)).unwrap();
             assert_eq!(m.dims(), (96, 80));
         }
-        let fin = read_gray16(&mask_path(out, v, "final")).unwrap();
+        let fin = read_gray16(&PredictionFolder::new(out).mask(v, "final")).unwrap();
         let n = fin.data().iter().filter(|&&x| x == 65535).count();
         assert_eq!(n, r.views[v].final_px);
     }
@@ -105,7 +103,7 @@ fn a_partial_prediction_fuses_the_views_it_has_and_says_so() {
     let views = gt_views(&s);
     let dir = tempfile::tempdir().unwrap();
     write_folder(dir.path(), &views, true, false);
-    std::fs::remove_file(depth_path(dir.path(), 4)).unwrap();
+    std::fs::remove_file(PredictionFolder::new(dir.path()).depth(4)).unwrap();
     let loaded = load_views(dir.path()).unwrap();
     assert_eq!(loaded.views.len(), 4);
     let notes = loaded.notes.join("\n");
@@ -203,7 +201,7 @@ fn missing_and_mismatched_files_name_the_file() {
 
     write_folder(out, &views, true, true);
     // A missing camera.
-    std::fs::remove_file(cam_path(out, 1)).unwrap();
+    std::fs::remove_file(PredictionFolder::new(out).cam(1)).unwrap();
     let e = err_text(load_views(out).unwrap_err());
     assert!(
         e.contains("00000001_cam.txt") && e.contains("camera of view 1"),
@@ -212,13 +210,17 @@ fn missing_and_mismatched_files_name_the_file() {
     write_folder(out, &views, true, true);
 
     // A missing pair.txt.
-    std::fs::remove_file(pair_path(out)).unwrap();
+    std::fs::remove_file(PredictionFolder::new(out).pair()).unwrap();
     let e = err_text(load_views(out).unwrap_err());
     assert!(e.contains("pair.txt") && e.contains("missing"), "{e}");
     write_folder(out, &views, true, true);
 
     // A confidence map of another size.
-    write_pfm(&confidence_path(out, 2), &Grid::filled(32, 24, 1.0)).unwrap();
+    write_pfm(
+        &PredictionFolder::new(out).confidence(2),
+        &Grid::filled(32, 24, 1.0),
+    )
+    .unwrap();
     let e = err_text(load_views(out).unwrap_err());
     assert!(
         e.contains("confidence map of view 2 is 32x24 but its depth map is 64x48")
@@ -228,7 +230,7 @@ fn missing_and_mismatched_files_name_the_file() {
     write_folder(out, &views, true, true);
 
     // A corrupt depth map: the reader's error names the file.
-    std::fs::write(depth_path(out, 0), b"Pf\n64 48\n-1\nshort").unwrap();
+    std::fs::write(PredictionFolder::new(out).depth(0), b"Pf\n64 48\n-1\nshort").unwrap();
     let e = err_text(load_views(out).unwrap_err());
     assert!(e.contains("00000000.pfm"), "{e}");
 }

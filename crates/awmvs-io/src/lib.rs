@@ -10,12 +10,14 @@ pub mod cam;
 pub mod error;
 pub mod pair;
 pub mod pfm;
+pub mod prediction;
 
 pub use atomic::{remove_stale_temps, write_atomic};
 pub use cam::{CamFormat, DepthLine, MvsCam, format_cam, parse_cam, read_cam, write_cam};
 pub use error::{IoError, ParseError};
 pub use pair::{PairEntry, PairList, format_pair, parse_pair, read_pair, write_pair};
 pub use pfm::{PfmImage, encode_pfm, parse_pfm, pfm_dims, read_depth_pfm, read_pfm, write_pfm};
+pub use prediction::PredictionFolder;
 pub mod ply;
 pub use ply::{PlyFormat, PointCloud, encode_ply, parse_ply, read_ply, write_ply};
 pub mod image;

@@ -1,21 +1,19 @@
 //! Depth maps for the views of a scene: view selection from pair.txt, resize and centre-crop to
 //! a multiple of 4 with K adjusted, streaming inference, and the files `awmvs fuse` reads.
 //!
-//! Output layout (one folder `OUT`):
-//! `depth/%08d.pfm`, `confidence/%08d.pfm` (P at the mode), `cams/%08d_cam.txt` (the cameras
-//! of the depth maps, with the hypothesis range on the depth line), `images/%08d.png` (the
-//! reference images at the depth maps' resolution, for colours), `pair.txt` (the sources used),
-//! and colour-mapped previews `previews/depth_%08d.png`, `previews/confidence_%08d.png`.
+//! Output layout: a [`PredictionFolder`] (`depth/`, `confidence/` (P at the mode), `cams/` (the
+//! cameras of the depth maps, with the hypothesis range on the depth line), `images/` (the
+//! reference images at the depth maps' resolution, for colours), `pair.txt` and colour-mapped
+//! `previews/`).
 
 use crate::data::{Sample, collate};
 use crate::plane_sweep::{PlaneSweepConfig, plane_sweep};
 use crate::{AwmvsNet, NetError};
 use awmvs_core::colormap::{colorize_depth, colorize_unit};
 use awmvs_core::{Camera, DepthHypotheses, DepthMap, DepthRange, DepthSampling, Grid, RgbImage};
-use awmvs_io::{DepthLine, IoError, MvsCam, PairEntry, PairList, Scene};
+use awmvs_io::{DepthLine, IoError, MvsCam, PairEntry, PairList, PredictionFolder, Scene};
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
 
 /// How depth is estimated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -296,10 +294,9 @@ fn swept_range(hypotheses: &DepthHypotheses) -> (f64, f64) {
 
 /// Whether every file of view `id` exists under `out` and its camera file is exactly `expected`
 /// (the depth map is written last, so a killed run leaves no view that passes this half done).
-pub fn prediction_is_complete(out: &Path, id: usize, expected: &MvsCam) -> bool {
-    let paths = prediction_paths(out, id);
-    paths.iter().all(|p| p.is_file())
-        && std::fs::read_to_string(&paths[2]).is_ok_and(|t| t == awmvs_io::format_cam(expected))
+pub fn prediction_is_complete(out: &PredictionFolder, id: usize, expected: &MvsCam) -> bool {
+    out.view_files(id).iter().all(|p| p.is_file())
+        && std::fs::read_to_string(out.cam(id)).is_ok_and(|t| t == awmvs_io::format_cam(expected))
 }
 
 /// Reads and prepares view index `i` of `scene`: sources from its pair entry, images fitted to
@@ -439,38 +436,28 @@ pub fn plane_sweep_view(
     })
 }
 
-/// Paths of the files of view `id` under `out`.
-pub fn prediction_paths(out: &Path, id: usize) -> [PathBuf; 6] {
-    [
-        out.join(format!("depth/{id:08}.pfm")),
-        out.join(format!("confidence/{id:08}.pfm")),
-        out.join(format!("cams/{id:08}_cam.txt")),
-        out.join(format!("images/{id:08}.png")),
-        out.join(format!("previews/depth_{id:08}.png")),
-        out.join(format!("previews/confidence_{id:08}.png")),
-    ]
-}
-
 /// Writes one view's files (see the module doc); every file is written atomically, the depth
 /// map last, so that a view with a depth map is complete ([`prediction_is_complete`]).
-pub fn write_prediction(out: &Path, p: &ViewPrediction) -> Result<(), IoError> {
-    let [depth, conf, cam, image, depth_png, conf_png] = prediction_paths(out, p.id);
-    awmvs_io::write_pfm(&conf, &p.confidence)?;
-    let cam_file = prediction_cam(p.camera, &p.hypotheses);
-    awmvs_io::write_cam(&cam, &cam_file)?;
-    awmvs_io::write_png_rgb8(&image, &p.image)?;
+pub fn write_prediction(out: &PredictionFolder, p: &ViewPrediction) -> Result<(), IoError> {
+    let id = p.id;
+    awmvs_io::write_pfm(&out.confidence(id), &p.confidence)?;
+    awmvs_io::write_cam(&out.cam(id), &prediction_cam(p.camera, &p.hypotheses))?;
+    awmvs_io::write_png_rgb8(&out.image(id), &p.image)?;
     let (lo, hi) = swept_range(&p.hypotheses);
     awmvs_io::write_png_rgb8(
-        &depth_png,
+        &out.depth_preview(id),
         &colorize_depth(&p.depth, Some((lo as f32, hi as f32))),
     )?;
-    awmvs_io::write_png_rgb8(&conf_png, &colorize_unit(&p.confidence))?;
-    awmvs_io::write_pfm(&depth, &p.depth)?;
+    awmvs_io::write_png_rgb8(&out.confidence_preview(id), &colorize_unit(&p.confidence))?;
+    awmvs_io::write_pfm(&out.depth(id), &p.depth)?;
     Ok(())
 }
 
 /// Writes `out/pair.txt` listing, for every predicted view, the sources it used.
-pub fn write_pairs(out: &Path, predictions: &[(usize, Vec<(usize, f64)>)]) -> Result<(), IoError> {
+pub fn write_pairs(
+    out: &PredictionFolder,
+    predictions: &[(usize, Vec<(usize, f64)>)],
+) -> Result<(), IoError> {
     let list = PairList {
         entries: predictions
             .iter()
@@ -480,7 +467,7 @@ pub fn write_pairs(out: &Path, predictions: &[(usize, Vec<(usize, f64)>)]) -> Re
             })
             .collect(),
     };
-    awmvs_io::write_pair(&out.join("pair.txt"), &list)
+    awmvs_io::write_pair(&out.pair(), &list)
 }
 
 #[cfg(test)]

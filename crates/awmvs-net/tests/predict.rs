@@ -1,6 +1,6 @@
 //! `predict_view` on a tiny synthetic scene: shapes, ranges, files, and clear degenerate errors.
 
-use awmvs_net::predict::{PredictConfig, predict_view, prediction_paths, write_prediction};
+use awmvs_net::predict::{PredictConfig, predict_view, write_prediction};
 use awmvs_net::{AwmvsNet, DeviceKind, NetConfig, device};
 
 fn scene(dir: &std::path::Path) -> awmvs_io::Scene {
@@ -42,9 +42,9 @@ fn predicts_and_writes_every_file() {
         assert!(f64::from(z) <= range.max() + 0.5 * spacing + 1e-3, "{z}");
         assert!(c > 0.0 && c <= 1.0 + 1e-6, "{c}");
     }
-    let out = tmp.path().join("out");
+    let out = awmvs_io::PredictionFolder::new(tmp.path().join("out"));
     write_prediction(&out, &p).unwrap();
-    let [depth, conf, cam, image, dpng, cpng] = prediction_paths(&out, 0);
+    let [conf, cam, image, dpng, cpng, depth] = out.view_files(0);
     assert_eq!(awmvs_io::read_depth_pfm(&depth).unwrap(), p.depth);
     assert_eq!(awmvs_io::read_depth_pfm(&conf).unwrap(), p.confidence);
     let c = awmvs_io::read_cam(&cam, awmvs_io::CamFormat::Mvsnet).unwrap();

@@ -3,11 +3,11 @@
 //! `OUT/pair.txt`, `OUT/predict.toml`), resuming an earlier run into the same folder.
 
 use crate::{PipelineConfig, PipelineError, load_net};
-use awmvs_io::Scene;
+use awmvs_io::{PredictionFolder, Scene};
 use awmvs_net::DeviceKind;
 use awmvs_net::predict::{
     DepthMethod, expected_prediction_cam, plane_sweep_view, predict_view_with,
-    prediction_is_complete, prediction_paths, view_sources, write_pairs, write_prediction,
+    prediction_is_complete, view_sources, write_pairs, write_prediction,
 };
 use std::collections::HashMap;
 use std::path::Path;
@@ -46,29 +46,27 @@ pub enum PredictEvent {
     ViewSkipped { id: usize, why: String },
 }
 
-/// The folders a view's files are in (see `awmvs_net::predict::prediction_paths`).
-const VIEW_DIRS: [&str; 5] = ["depth", "confidence", "cams", "images", "previews"];
-
 /// Makes `out` ready for a run with the config text `config`; returns whether earlier views
 /// may be kept. Removes the temp files a killed run left. When `out/predict.toml` is another
 /// config's (or `overwrite`), the depth maps it holds are deleted first, so no view of another
 /// config can pass for this one's; then this run's `predict.toml` is written, before any view.
-fn prepare_out(out: &Path, config: &str, overwrite: bool) -> Result<bool, PipelineError> {
-    let mut stale = awmvs_io::remove_stale_temps(out)?;
-    for d in VIEW_DIRS {
-        stale += awmvs_io::remove_stale_temps(&out.join(d))?;
-    }
+fn prepare_out(
+    out: &PredictionFolder,
+    config: &str,
+    overwrite: bool,
+) -> Result<bool, PipelineError> {
+    let stale = out.remove_stale_temps()?;
     if stale > 0 {
         tracing::info!(
             "removed {stale} partial files an interrupted run left in {}",
-            out.display()
+            out.root().display()
         );
     }
-    let toml_path = out.join("predict.toml");
+    let toml_path = out.predict_config();
     let previous = std::fs::read_to_string(&toml_path).ok();
     let resume = !overwrite && previous.as_deref() == Some(config);
     if !resume && previous.is_some() {
-        let depth_dir = out.join("depth");
+        let depth_dir = out.root().join("depth");
         let mut removed = 0;
         if depth_dir.is_dir() {
             for (_, path) in awmvs_io::numbered_files(&depth_dir, ".pfm")? {
@@ -108,7 +106,8 @@ pub fn predict_scene(
 ) -> Result<usize, PipelineError> {
     let root = || scene.files.root.clone();
     let config = cfg.to_toml()?;
-    let resume = prepare_out(out, &config, run.overwrite)?;
+    let folder = PredictionFolder::new(out);
+    let resume = prepare_out(&folder, &config, run.overwrite)?;
     let device = awmvs_net::device(run.device)?;
     let net = match cfg.predict.method {
         DepthMethod::Network => Some(load_net(&cfg.net, &cfg.weights(), &device)?),
@@ -132,7 +131,7 @@ pub fn predict_scene(
         let id = scene.files.views[i].id;
         let current = resume
             && expected_prediction_cam(scene, i, &cfg.predict)
-                .is_ok_and(|cam| prediction_is_complete(out, id, &cam));
+                .is_ok_and(|cam| prediction_is_complete(&folder, id, &cam));
         if current {
             done.push((id, view_sources(scene, i, &cfg.predict)?));
         } else {
@@ -172,7 +171,7 @@ pub fn predict_scene(
                 if run.expectation {
                     p.depth = p.expectation.clone();
                 }
-                write_prediction(out, &p)?;
+                write_prediction(&folder, &p)?;
                 on_event(PredictEvent::ViewDone {
                     id,
                     seconds: clock.elapsed().as_secs_f64(),
@@ -197,7 +196,7 @@ pub fn predict_scene(
             ),
         });
     }
-    write_folder_pairs(scene, out, &done)?;
+    write_folder_pairs(scene, &folder, &done)?;
     tracing::info!(
         "predicted {} views ({} skipped) into {}",
         done.len(),
@@ -213,10 +212,10 @@ pub fn predict_scene(
 /// `only`). It lists every view id 0..N; views without a depth map get no sources.
 fn write_folder_pairs(
     scene: &Scene,
-    out: &Path,
+    out: &PredictionFolder,
     done: &[(usize, Vec<(usize, f64)>)],
 ) -> Result<(), PipelineError> {
-    let have = |id: usize| prediction_paths(out, id)[0].is_file();
+    let have = |id: usize| out.depth(id).is_file();
     let used: HashMap<usize, &Vec<(usize, f64)>> =
         done.iter().map(|(id, sources)| (*id, sources)).collect();
     let total = scene

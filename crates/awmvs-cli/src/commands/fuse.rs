@@ -1,8 +1,8 @@
 //! `awmvs fuse`: filter the predicted depth maps and fuse them into one point cloud.
 
 use anyhow::{Context, Result};
-use awmvs_fusion::layout::{config_path, points_path};
 use awmvs_fusion::{FusionConfig, FusionMethod, PlyEncoding};
+use awmvs_io::PredictionFolder;
 use std::path::{Path, PathBuf};
 
 /// Filter depth maps (confidence + D²HC dynamic consistency) and fuse them into a point cloud.
@@ -132,10 +132,11 @@ pub fn run(args: Args) -> Result<()> {
         cfg.max_sources
     );
     let result = super::reconstruct::fuse_folder(out, &cfg)?;
+    let folder = PredictionFolder::new(out);
     print!("{}", result.summary());
     println!(
         "wrote {} ({} points){}, {}",
-        points_path(out).display(),
+        folder.points().display(),
         result.cloud.len(),
         if cfg.write_masks {
             format!(
@@ -147,7 +148,7 @@ pub fn run(args: Args) -> Result<()> {
         } else {
             String::new()
         },
-        config_path(out).display()
+        folder.fusion_config().display()
     );
     Ok(())
 }

@@ -17,7 +17,7 @@
 use crate::progress;
 use anyhow::{Context, Result, bail};
 use awmvs_core::{Camera, DepthMap, Grid, RgbImage};
-use awmvs_fusion::layout::{cam_path, confidence_path, depth_path, image_paths, points_path};
+use awmvs_io::PredictionFolder;
 use awmvs_io::{CamFormat, DepthLine, read_cam, read_depth_pfm, read_ply, read_rgb8};
 use indicatif::ProgressBar;
 use rerun::blueprint::{
@@ -146,7 +146,7 @@ impl Contents {
         Ok(Self {
             depth_ids: ids_in(&dir.join("depth"), ".pfm")?,
             cam_ids: ids_in(&dir.join("cams"), "_cam.txt")?,
-            points: points_path(dir).is_file(),
+            points: PredictionFolder::new(dir).points().is_file(),
         })
     }
 
@@ -398,7 +398,7 @@ fn log_folder(
     );
     warn_missing(pb, "image", &missing.image, ids.len(), &dir.join("images"));
 
-    let ply = points_path(dir);
+    let ply = PredictionFolder::new(dir).points();
     if folder.contents.points {
         pb.set_message(ply.display().to_string());
         logged.points += log_points(rec, &ply, &[prefix.as_slice(), &["points"]].concat())?;
@@ -433,7 +433,8 @@ fn log_view(
     missing: &mut Missing,
     pb: &ProgressBar,
 ) -> Result<Option<LoggedView>> {
-    let cpath = cam_path(dir, id);
+    let folder = PredictionFolder::new(dir);
+    let cpath = folder.cam(id);
     if !cpath.is_file() {
         pb.suspend(|| {
             tracing::warn!(
@@ -452,9 +453,12 @@ fn log_view(
             Ok(None)
         }
     };
-    let depth = read_map(depth_path(dir, id))?;
-    let mut confidence = read_map(confidence_path(dir, id))?;
-    let image_path = image_paths(dir, id).into_iter().find(|p| p.is_file());
+    let depth = read_map(folder.depth(id))?;
+    let mut confidence = read_map(folder.confidence(id))?;
+    let image_path = folder
+        .image_candidates(id)
+        .into_iter()
+        .find(|p| p.is_file());
     let mut image = match &image_path {
         Some(p) => Some(read_rgb8(p)?),
         None => None,
@@ -476,7 +480,7 @@ fn log_view(
     if let Some(c) = &confidence
         && c.dims() != size
     {
-        warn_size(pb, Some(&confidence_path(dir, id)), c.dims(), size);
+        warn_size(pb, Some(&folder.confidence(id)), c.dims(), size);
         confidence = None;
     }
 
