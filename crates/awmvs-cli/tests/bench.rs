@@ -129,3 +129,41 @@ fn the_pytorch_script_writes_the_same_case_keys() {
 fn awmvs(args: &[&str], dir: &Path) -> Output {
     common::awmvs_env(args, dir, &[("RAYON_NUM_THREADS", "1")])
 }
+
+#[test]
+fn gemm_bench_measures_every_shape_at_every_thread_count() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = awmvs(
+        &[
+            "bench",
+            "gemm",
+            "--quick",
+            "--threads",
+            "1,2",
+            "--json",
+            "g.json",
+        ],
+        tmp.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("g.json")).unwrap()).unwrap();
+    let rows = json.as_array().unwrap();
+    assert_eq!(rows.len(), 2 * 9);
+    for r in rows {
+        // 2·m·n·k over the best time, whatever that time is.
+        let s = &r["shape"];
+        let flop =
+            2.0 * s["m"].as_f64().unwrap() * s["n"].as_f64().unwrap() * s["k"].as_f64().unwrap();
+        let g = r["gflops"].as_f64().unwrap();
+        let t = r["best_seconds"].as_f64().unwrap();
+        assert!((g - flop / t / 1e9).abs() <= 1e-9 * g, "{r}");
+    }
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("square 256") && out.contains("of peak"),
+        "{out}"
+    );
+    let o = awmvs(&["bench", "gemm", "--threads", "0"], tmp.path());
+    assert!(!o.status.success());
+}

@@ -14,6 +14,7 @@ pub mod device;
 pub mod drenet;
 pub mod error;
 pub mod gate;
+pub mod gemm_peak;
 pub mod hu_lstm;
 pub mod layers;
 pub mod loss;

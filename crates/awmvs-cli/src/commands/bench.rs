@@ -3,6 +3,7 @@
 //! and prints a table, with the ratios to a PyTorch baseline when one is given.
 
 mod case;
+mod gemm;
 mod report;
 
 use crate::progress;
@@ -56,6 +57,16 @@ enum BenchCommand {
     /// One case in this process (used by `bench net`; prints a JSON line).
     #[command(hide = true)]
     NetCase(case::CaseArgs),
+    /// The GEMM peak of this CPU through the gemm crate burn's CPU backend uses.
+    ///
+    /// Times f32 products C = A·B (row-major) through the same `gemm` code burn's flex backend
+    /// runs matmuls and convolutions on: a large square product (the peak) and the network's
+    /// 3x3 and 1x1 convolutions at 160x128 as im2col products (k = 9 · input channels; output
+    /// channels x pixels and pixels x output channels), each at every --threads count, the
+    /// fastest of repeated calls. GFLOP/s = 2·m·n·k / time. The conv kernels of `bench net` are measured against
+    /// the square's number at the same thread count.
+    #[command(verbatim_doc_comment)]
+    Gemm(gemm::GemmArgs),
 }
 
 /// Options of `awmvs bench net`.
@@ -99,6 +110,7 @@ pub fn run(args: Args) -> Result<()> {
     match args.command {
         BenchCommand::Net(a) => net(a),
         BenchCommand::NetCase(a) => case::run(a),
+        BenchCommand::Gemm(a) => gemm::run(a),
     }
 }
 
