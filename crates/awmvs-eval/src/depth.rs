@@ -235,6 +235,17 @@ fn sample_gt(gt: &DepthMap, x: f64, y: f64, edge_rel: f64) -> Option<f64> {
     (hi - lo <= edge_rel * lo).then_some(acc)
 }
 
+/// Relative agreement under which two cameras' entries (K, R, t) count as the same: what a
+/// cam.txt round trip keeps, far below any real change of camera.
+const CAMERA_REL_TOL: f64 = 1e-6;
+
+/// Whether two cameras' entries agree within [`CAMERA_REL_TOL`] (relative, absolute below 1).
+fn close(a: &[f64], b: &[f64]) -> bool {
+    a.iter()
+        .zip(b)
+        .all(|(x, y)| (x - y).abs() <= CAMERA_REL_TOL * y.abs().max(1.0))
+}
+
 /// The depths to score on one grid.
 struct Paired {
     /// `(GT depth, prediction if valid)` for every pixel where the GT is defined.
@@ -268,12 +279,7 @@ fn paired_depths(
         Some(f) => Some(read_cam(f, CamFormat::Mvsnet)?.camera),
         None => None,
     };
-    let same_k = |c: &Camera| {
-        let (a, b) = (c.k().to_cols_array(), gt_view.camera.k().to_cols_array());
-        a.iter()
-            .zip(&b)
-            .all(|(x, y)| (x - y).abs() <= 1e-6 * y.abs().max(1.0))
-    };
+    let same_k = |c: &Camera| close(&c.k().to_cols_array(), &gt_view.camera.k().to_cols_array());
     let direct = pred.dims() == gt.dims() && pred_cam.as_ref().is_none_or(same_k);
     if direct {
         let pairs = gt
@@ -296,11 +302,6 @@ fn paired_depths(
             pred_size: pred.dims(),
             gt_size: gt.dims(),
         });
-    };
-    let close = |a: &[f64], b: &[f64]| {
-        a.iter()
-            .zip(b)
-            .all(|(x, y)| (x - y).abs() <= 1e-6 * y.abs().max(1.0))
     };
     if !close(
         &pred_cam.rotation().to_cols_array(),
