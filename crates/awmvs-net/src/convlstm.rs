@@ -31,7 +31,7 @@ impl ConvLstmCell {
     /// `x [N, C_in, H, W]`, `h, c [N, C_h, H, W]` → `(h', c')`, both `[N, C_h, H, W]`
     pub fn forward(&self, x: Tensor<4>, h: Tensor<4>, c: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
         let n = self.hidden_dim();
-        let gates = self.conv.forward(Tensor::cat(vec![x, h], 1));
+        let gates = crate::kernels::conv2d(&self.conv, Tensor::cat(vec![x, h], 1));
         let gate = |k: usize| gates.clone().narrow(1, k * n, n);
         let (i, f, o, g) = (gate(0), gate(1), gate(2), gate(3));
         let c_next = sigmoid(f) * c + sigmoid(i) * tanh(g);

@@ -29,9 +29,10 @@ impl ResBlockGn {
     /// # Shapes
     /// `[N, C, H, W] → [N, C, H, W]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let s = self
-            .stem2
-            .forward(self.stem1.forward(self.stem0.forward(x.clone())));
+        let s = self.stem2.forward(crate::kernels::conv2d(
+            &self.stem1,
+            self.stem0.forward(x.clone()),
+        ));
         relu(s + x)
     }
 }
@@ -60,6 +61,9 @@ impl GateNet {
     /// # Shapes
     /// `[N, 32, H, W] → [N, 1, H, W]`, values in (0, 1)
     pub fn forward(&self, sq: Tensor<4>) -> Tensor<4> {
-        sigmoid(self.out.forward(self.res.forward(self.conv0.forward(sq))))
+        sigmoid(crate::kernels::conv2d(
+            &self.out,
+            self.res.forward(self.conv0.forward(sq)),
+        ))
     }
 }

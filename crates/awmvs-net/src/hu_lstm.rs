@@ -97,6 +97,6 @@ impl HuLstm {
             Tensor::cat(vec![self.deconv_1.forward(h3), h0], 1),
             state,
         );
-        (self.conv_0.forward(h4.clone()), h4)
+        (crate::kernels::conv2d(&self.conv_0, h4.clone()), h4)
     }
 }

@@ -41,7 +41,7 @@ impl ConvGnRelu {
     /// # Shapes
     /// `[N, C_in, H, W] → [N, C_out, H, W]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        relu(self.gn.forward(self.conv.forward(x)))
+        relu(self.gn.forward(crate::kernels::conv2d(&self.conv, x)))
     }
 }
 

@@ -16,6 +16,8 @@ pub mod error;
 pub mod gate;
 pub mod gemm_peak;
 pub mod hu_lstm;
+pub mod kernel_bench;
+pub mod kernels;
 pub mod layers;
 pub mod loss;
 pub mod model;

@@ -9,7 +9,6 @@
 
 use crate::NetError;
 use awmvs_core::{Camera, DVec3};
-use burn::tensor::ops::{GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
 use burn::tensor::{Device, Tensor, TensorData};
 
 /// Smallest source-camera depth `p_z` that is sampled; nearer or behind gives 0.
@@ -173,10 +172,7 @@ impl WarpGeometry {
 /// # Shapes
 /// `src [N, C, H_in, W_in]`, `grid [N, H, W, 2]` (x, y) → `[N, C, H, W]`
 pub fn sample_bilinear_zeros(src: Tensor<4>, grid: Tensor<4>) -> Tensor<4> {
-    let options = GridSampleOptions::new(InterpolateMode::Bilinear)
-        .with_padding_mode(GridSamplePaddingMode::Zeros)
-        .with_align_corners(true);
-    src.grid_sample_2d(grid, options)
+    crate::kernels::grid_sample_bilinear_zeros(src, grid)
 }
 
 /// Warps one source feature map per batch item to its reference at one depth per item.

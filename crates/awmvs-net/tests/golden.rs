@@ -73,6 +73,10 @@ impl Golden {
                 .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
                 .collect(),
             Dtype::U8 => raw.iter().map(|&b| b as f64).collect(),
+            Dtype::I64 => raw
+                .chunks_exact(8)
+                .map(|b| i64::from_le_bytes(b.try_into().unwrap()) as f64)
+                .collect(),
             other => panic!("{}: {key}: unsupported dtype {other:?}", self.name),
         };
         (view.shape().to_vec(), values)
@@ -284,6 +288,7 @@ fn golden_files_are_small_and_complete() {
         "offset_head.safetensors",
         "cost.safetensors",
         "full_forward.safetensors",
+        "kernels.safetensors",
     ] {
         let n = std::fs::metadata(data_dir().join(f)).unwrap().len();
         assert!(n < 1_000_000, "{f}: {n} bytes");
@@ -682,4 +687,151 @@ fn pth_checkpoint_matches_pytorch() {
     let out = net.forward_train(&full_batch(&g, "uniform", &dev)).unwrap();
     check(&g, "uniform.logits", out.logits);
     check(&g, "uniform.offset_units", out.offset_units);
+}
+
+// ------------------------------------------------------------------------------------------------
+// Our own kernels (awmvs_net::kernels) against PyTorch and against burn's own ops, values and
+// gradients, through autodiff on flex (tests/golden/make_golden_kernels.py).
+// ------------------------------------------------------------------------------------------------
+
+/// Number of conv cases in kernels.safetensors.
+const KERNEL_CONV_CASES: usize = 6;
+
+#[test]
+fn conv2d_kernel_matches_pytorch_and_burn_values_and_gradients() {
+    let g = Golden::open("kernels.safetensors");
+    let dev = Device::flex().autodiff();
+    for i in 0..KERNEL_CONV_CASES {
+        let key = |k: &str| format!("conv{i}.{k}");
+        let meta = g.values(&key("meta"));
+        let (d, p) = (meta[0] as usize, meta[1] as usize);
+        let w: Tensor<4> = g.tensor(&key("weight"), &dev);
+        let [c_out, c_in, k, _] = w.dims();
+        let mut conv = burn::nn::conv::Conv2dConfig::new([c_in, c_out], [k, k])
+            .with_dilation([d, d])
+            .with_padding(burn::nn::PaddingConfig2d::Explicit(p, p, p, p))
+            .init(&dev);
+        conv.weight = Param::from_tensor(w);
+        conv.bias = Some(Param::from_tensor(g.tensor(&key("bias"), &dev)));
+        let dout: Tensor<4> = g.tensor(&key("dout"), &dev);
+        let run = |ours: bool| {
+            let x: Tensor<4> = g.tensor::<4>(&key("x"), &dev).require_grad();
+            let out = if ours {
+                awmvs_net::kernels::conv2d(&conv, x.clone())
+            } else {
+                conv.forward(x.clone())
+            };
+            let grads = (out.clone() * dout.clone()).sum().backward();
+            let dx = x.grad(&grads).expect("dx");
+            let dw = conv.weight.grad(&grads).expect("dweight");
+            let db = conv.bias.as_ref().unwrap().grad(&grads).expect("dbias");
+            (out.inner(), dx, dw, db)
+        };
+        let (out, dx, dw, db) = run(true);
+        check(&g, &key("out"), out.clone());
+        check(&g, &key("dx"), dx.clone());
+        check(&g, &key("dweight"), dw.clone());
+        check(&g, &key("dbias"), db.clone());
+        // burn's own op on the same inputs agrees to float32 rounding.
+        let (b_out, b_dx, b_dw, b_db) = run(false);
+        for (what, a, b) in [
+            ("out", to_vec(out).1, to_vec(b_out).1),
+            ("dx", to_vec(dx).1, to_vec(b_dx).1),
+            ("dweight", to_vec(dw).1, to_vec(b_dw).1),
+        ] {
+            let e = max_rel_err(&format!("conv{i} {what} vs burn"), &a, &b);
+            assert!(e <= TOL, "conv{i} {what}: ours vs burn {e:.3e}");
+        }
+        let e = max_rel_err(
+            &format!("conv{i} dbias vs burn"),
+            &to_vec(db).1,
+            &to_vec(b_db).1,
+        );
+        assert!(e <= TOL, "conv{i} dbias: ours vs burn {e:.3e}");
+    }
+}
+
+#[test]
+fn conv2d_kernel_runs_without_a_tape_and_under_checkpointing() {
+    // The plain flex path (streaming inference) and the checkpointed tape give the same numbers.
+    let g = Golden::open("kernels.safetensors");
+    let key = |k: &str| format!("conv0.{k}");
+    for dev in [
+        Device::flex(),
+        Device::flex().autodiff().gradient_checkpointing(),
+    ] {
+        let w: Tensor<4> = g.tensor(&key("weight"), &dev);
+        let [c_out, c_in, k, _] = w.dims();
+        let mut conv = burn::nn::conv::Conv2dConfig::new([c_in, c_out], [k, k])
+            .with_padding(burn::nn::PaddingConfig2d::Explicit(1, 1, 1, 1))
+            .init(&dev);
+        conv.weight = Param::from_tensor(w);
+        conv.bias = Some(Param::from_tensor(g.tensor(&key("bias"), &dev)));
+        let x: Tensor<4> = g.tensor::<4>(&key("x"), &dev);
+        if dev.is_autodiff() {
+            let x = x.require_grad();
+            let out = awmvs_net::kernels::conv2d(&conv, x.clone());
+            let dout: Tensor<4> = g.tensor(&key("dout"), &dev);
+            let grads = (out.clone() * dout).sum().backward();
+            check(&g, &key("out"), out.inner());
+            check(&g, &key("dx"), x.grad(&grads).expect("dx"));
+            check(
+                &g,
+                &key("dweight"),
+                conv.weight.grad(&grads).expect("dweight"),
+            );
+        } else {
+            check(&g, &key("out"), awmvs_net::kernels::conv2d(&conv, x));
+        }
+    }
+}
+
+#[test]
+fn grid_sample_kernel_matches_pytorch_and_burn_values_and_gradients() {
+    let g = Golden::open("kernels.safetensors");
+    let dev = Device::flex().autodiff();
+    let dout: Tensor<4> = g.tensor("grid.dout", &dev);
+    let run = |ours: bool| {
+        let src: Tensor<4> = g.tensor::<4>("grid.src", &dev).require_grad();
+        let grid: Tensor<4> = g.tensor::<4>("grid.grid", &dev).require_grad();
+        let out = if ours {
+            awmvs_net::kernels::grid_sample_bilinear_zeros(src.clone(), grid.clone())
+        } else {
+            let options = burn::tensor::ops::GridSampleOptions::new(
+                burn::tensor::ops::InterpolateMode::Bilinear,
+            )
+            .with_padding_mode(burn::tensor::ops::GridSamplePaddingMode::Zeros)
+            .with_align_corners(true);
+            src.clone().grid_sample_2d(grid.clone(), options)
+        };
+        let grads = (out.clone() * dout.clone()).sum().backward();
+        (
+            out.inner(),
+            src.grad(&grads).expect("dsrc"),
+            grid.grad(&grads).expect("dgrid"),
+        )
+    };
+    let (out, dsrc, dgrid) = run(true);
+    check(&g, "grid.out", out.clone());
+    check(&g, "grid.dsrc", dsrc.clone());
+    check(&g, "grid.dgrid", dgrid.clone());
+    let (b_out, b_dsrc, b_dgrid) = run(false);
+    for (what, a, b) in [
+        ("out", to_vec(out).1, to_vec(b_out).1),
+        ("dsrc", to_vec(dsrc).1, to_vec(b_dsrc).1),
+        ("dgrid", to_vec(dgrid).1, to_vec(b_dgrid).1),
+    ] {
+        let e = max_rel_err(&format!("grid {what} vs burn"), &a, &b);
+        assert!(e <= TOL, "grid {what}: ours vs burn {e:.3e}");
+    }
+    // Without a tape too.
+    let flex = Device::flex();
+    check(
+        &g,
+        "grid.out",
+        awmvs_net::kernels::grid_sample_bilinear_zeros(
+            g.tensor("grid.src", &flex),
+            g.tensor("grid.grid", &flex),
+        ),
+    );
 }

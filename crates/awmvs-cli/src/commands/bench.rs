@@ -4,6 +4,7 @@
 
 mod case;
 mod gemm;
+mod kernels;
 mod report;
 
 use crate::progress;
@@ -67,6 +68,17 @@ enum BenchCommand {
     /// the square's number at the same thread count.
     #[command(verbatim_doc_comment)]
     Gemm(gemm::GemmArgs),
+    /// Each conv2d shape of the network, ours against burn-flex's, as a fraction of the peak.
+    ///
+    /// For every distinct conv2d of the network at --height x --width with --views views
+    /// (DRENet on every view, the gate, the HU-LSTM cells at their scales, the depth logit),
+    /// times the forward, the input gradient and the weight gradient through awmvs's own
+    /// kernels and through burn-flex (its forward and burn's generic backward), the fastest of
+    /// repeated calls, at each --threads count. GFLOP/s = 2·N·C_out·H_out·W_out·C_in·kh·kw /
+    /// time, and "of peak" is against the GEMM peak (a 1024³ product through the same gemm
+    /// crate) measured in the same run at the same thread count.
+    #[command(verbatim_doc_comment)]
+    Kernels(kernels::KernelsArgs),
 }
 
 /// Options of `awmvs bench net`.
@@ -111,6 +123,7 @@ pub fn run(args: Args) -> Result<()> {
         BenchCommand::Net(a) => net(a),
         BenchCommand::NetCase(a) => case::run(a),
         BenchCommand::Gemm(a) => gemm::run(a),
+        BenchCommand::Kernels(a) => kernels::run(a),
     }
 }
 

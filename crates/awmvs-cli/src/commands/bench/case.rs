@@ -308,8 +308,17 @@ fn infer(
 }
 
 /// `awmvs bench net-case`: measure and print one JSON line.
+///
+/// The case runs on a thread of its own rayon pool (same size as the global one), so that with
+/// one thread every op runs inline on the thread that called it and a sampling profiler sees
+/// whole stacks, from the training step down to the kernel (`benches/profile_step.sh`).
 pub fn run(args: CaseArgs) -> Result<()> {
-    let out = measure(&args).with_context(|| format!("bench case {args:?}"))?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .build()
+        .context("building the thread pool")?;
+    let out = pool
+        .install(|| measure(&args))
+        .with_context(|| format!("bench case {args:?}"))?;
     println!("{}", serde_json::to_string(&out)?);
     Ok(())
 }

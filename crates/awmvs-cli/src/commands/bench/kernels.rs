@@ -1,0 +1,90 @@
+//! `awmvs bench kernels`: the network's conv2d kernels against burn-flex's and the GEMM peak
+//! (see the command's help).
+
+use anyhow::{Context, Result, bail};
+use awmvs_net::kernel_bench::{gemm_peak_gflops, measure_conv, network_conv_cases};
+use std::path::PathBuf;
+
+/// Options of `awmvs bench kernels`.
+#[derive(Debug, clap::Args)]
+pub struct KernelsArgs {
+    /// Thread counts to measure at, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub threads: Vec<usize>,
+    /// Image width of the network's input.
+    #[arg(long, default_value_t = 160)]
+    pub width: usize,
+    /// Image height of the network's input.
+    #[arg(long, default_value_t = 128)]
+    pub height: usize,
+    /// Views (DRENet runs on each).
+    #[arg(long, default_value_t = 3)]
+    pub views: usize,
+    /// Keep calling each pass for at least this long (the fastest call counts).
+    #[arg(long, default_value_t = 0.3, value_name = "S")]
+    pub seconds: f64,
+    /// Also write the measurements as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+}
+
+pub fn run(a: KernelsArgs) -> Result<()> {
+    if a.threads.is_empty() || a.threads.contains(&0) {
+        bail!("--threads: expected counts >= 1, found {:?}", a.threads);
+    }
+    if a.width < 8 || a.height < 8 || !a.width.is_multiple_of(4) || !a.height.is_multiple_of(4) {
+        bail!(
+            "--width/--height: expected multiples of 4 of at least 8, found {}x{}",
+            a.width,
+            a.height
+        );
+    }
+    if a.views == 0 {
+        bail!("--views: expected at least 1");
+    }
+    let cases = network_conv_cases(a.height, a.width, a.views);
+    let mut results = Vec::new();
+    println!(
+        "{:<24} {:<12} {:>7} {:>9} {:>9} {:>8} {:>8} {:>7} {:>7}",
+        "layer", "pass", "threads", "ours ms", "burn ms", "ours GF", "burn GF", "ours %", "speedup"
+    );
+    for &threads in &a.threads {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .context("building the thread pool")?;
+        let peak = gemm_peak_gflops(threads, a.seconds.max(0.5));
+        pool.install(|| {
+            for case in &cases {
+                for t in measure_conv(case, a.seconds) {
+                    println!(
+                        "{:<24} {:<12} {:>7} {:>9.2} {:>9.2} {:>8.1} {:>8.1} {:>6.0}% {:>6.2}x",
+                        t.case.name,
+                        t.pass.name(),
+                        threads,
+                        1e3 * t.ours_seconds,
+                        1e3 * t.burn_seconds,
+                        t.ours_gflops,
+                        t.burn_gflops,
+                        100.0 * t.ours_gflops / peak,
+                        t.burn_seconds / t.ours_seconds
+                    );
+                    results.push(t);
+                }
+            }
+        });
+        println!("GEMM peak at {threads} thread(s): {peak:.1} GFLOP/s");
+    }
+    println!(
+        "load average {}",
+        std::fs::read_to_string("/proc/loadavg")
+            .map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+            .unwrap_or_else(|_| "unknown".into())
+    );
+    if let Some(path) = &a.json {
+        let text = serde_json::to_string_pretty(&results)?;
+        awmvs_io::write_atomic(path, |w| w.write_all(text.as_bytes()))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,199 @@
+//! `awmvs bench kernels`: each of the network's conv2d shapes, forward, input gradient and
+//! weight gradient, through our kernels ([`crate::kernels::conv2d`]) and through burn-flex's own
+//! ops (its forward and burn's generic backward defaults), in GFLOP/s and as a fraction of the
+//! GEMM peak measured in the same run ([`crate::gemm_peak`]).
+
+use crate::gemm_peak::{GemmShape, measure_gemm};
+use crate::hu_lstm::{CELL_DIMS, H4_CHANNELS};
+use crate::kernels::conv2d::{self as conv, Conv2dGeometry};
+use burn::backend::Flex;
+use burn::backend::flex::{FlexTensor, Layout};
+use burn::backend::ops::ModuleOps;
+use burn::tensor::ops::ConvOptions;
+use burn::tensor::{Bytes, DType, Shape};
+use std::time::Instant;
+
+/// One conv layer of the network at the bench's size.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct ConvCase {
+    /// Which layer(s) (e.g. `DRENet 32→32 d3`).
+    pub name: String,
+    pub geometry: Conv2dGeometry,
+}
+
+/// The pass of a convolution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum Pass {
+    Forward,
+    InputGrad,
+    WeightGrad,
+}
+
+impl Pass {
+    pub fn name(self) -> &'static str {
+        match self {
+            Pass::Forward => "forward",
+            Pass::InputGrad => "input grad",
+            Pass::WeightGrad => "weight grad",
+        }
+    }
+}
+
+/// The best time of one case and pass, ours and burn-flex's.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ConvTiming {
+    pub case: ConvCase,
+    pub pass: Pass,
+    pub threads: usize,
+    pub ours_seconds: f64,
+    pub burn_seconds: f64,
+    /// `2·N·C_out·H_out·W_out·K / seconds / 1e9` for each.
+    pub ours_gflops: f64,
+    pub burn_gflops: f64,
+}
+
+/// The network's distinct conv2d shapes for `views` images of `height`x`width` (DRENet on every
+/// view, the gate on one source, the HU-LSTM cells at their scales, the depth logit).
+pub fn network_conv_cases(height: usize, width: usize, views: usize) -> Vec<ConvCase> {
+    let g = |batch, c_in, c_out, h, w, k, d: usize| Conv2dGeometry {
+        batch,
+        c_in,
+        c_out,
+        height: h,
+        width: w,
+        kh: k,
+        kw: k,
+        dilation: [d, d],
+        padding: [d * (k - 1) / 2, d * (k - 1) / 2],
+    };
+    let case = |name: String, geometry| ConvCase { name, geometry };
+    let (h, w) = (height, width);
+    let mut cases = vec![
+        case("DRENet 3→16".into(), g(views, 3, 16, h, w, 3, 1)),
+        case("DRENet 16→32".into(), g(views, 16, 32, h, w, 3, 1)),
+        case("DRENet 32→32".into(), g(views, 32, 32, h, w, 3, 1)),
+        case("DRENet 32→32 d2".into(), g(views, 32, 32, h, w, 3, 2)),
+        case("DRENet 32→32 d3".into(), g(views, 32, 32, h, w, 3, 3)),
+        case("DRENet 32→32 d4".into(), g(views, 32, 32, h, w, 3, 4)),
+        case("DRENet 96→32".into(), g(views, 96, 32, h, w, 3, 1)),
+        case("gate 32→4".into(), g(1, 32, 4, h, w, 3, 1)),
+        case("gate 1x1 4→4".into(), g(1, 4, 4, h, w, 1, 1)),
+        case("gate 1x1 4→1".into(), g(1, 4, 1, h, w, 1, 1)),
+    ];
+    for (k, &(c_in, c_h, s)) in CELL_DIMS.iter().enumerate() {
+        cases.push(case(
+            format!("ConvLSTM {k} {}→{} /{s}", c_in + c_h, 4 * c_h),
+            g(1, c_in + c_h, 4 * c_h, h / s, w / s, 3, 1),
+        ));
+    }
+    cases.push(case(
+        format!("logit {H4_CHANNELS}→1"),
+        g(1, H4_CHANNELS, 1, h, w, 3, 1),
+    ));
+    cases
+}
+
+fn flex(values: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
+    FlexTensor::new(
+        Bytes::from_elems(values),
+        Layout::contiguous(Shape::from(shape)),
+        DType::F32,
+    )
+}
+
+fn pattern(len: usize, salt: usize) -> Vec<f32> {
+    (0..len)
+        .map(|i| ((i * 7 + salt) % 13) as f32 * 0.05 - 0.3)
+        .collect()
+}
+
+/// The fastest of repeated calls of `f` (one warm-up, then at least 3 and `min_seconds`).
+fn best_of(min_seconds: f64, mut f: impl FnMut()) -> f64 {
+    f();
+    let start = Instant::now();
+    let (mut calls, mut best) = (0usize, f64::INFINITY);
+    while calls < 3 || start.elapsed().as_secs_f64() < min_seconds {
+        let t = Instant::now();
+        f();
+        best = best.min(t.elapsed().as_secs_f64());
+        calls += 1;
+    }
+    best
+}
+
+/// Times the three passes of `case`, ours and burn-flex's, on the current rayon pool.
+pub fn measure_conv(case: &ConvCase, min_seconds: f64) -> Vec<ConvTiming> {
+    let g = case.geometry;
+    let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
+    let x = pattern(g.batch * g.c_in * g.height * g.width, 1);
+    let wt = pattern(g.c_out * g.k(), 2);
+    let b = pattern(g.c_out, 3);
+    let dy = pattern(g.batch * g.c_out * h_out * w_out, 4);
+    let x_shape = vec![g.batch, g.c_in, g.height, g.width];
+    let w_shape = vec![g.c_out, g.c_in, g.kh, g.kw];
+    let dy_shape = vec![g.batch, g.c_out, h_out, w_out];
+    let options = ConvOptions::new([1, 1], g.padding, g.dilation, 1);
+    let flops = 2.0 * (g.batch * g.c_out * h_out * w_out * g.k()) as f64;
+    let mut out = Vec::with_capacity(3);
+    for pass in [Pass::Forward, Pass::InputGrad, Pass::WeightGrad] {
+        let ours = best_of(min_seconds, || {
+            let r = match pass {
+                Pass::Forward => conv::forward(&g, &x, &wt, Some(&b)),
+                Pass::InputGrad => conv::input_grad(&g, &wt, &dy),
+                Pass::WeightGrad => conv::weight_grad(&g, &x, &dy),
+            };
+            std::hint::black_box(r);
+        });
+        let burn = best_of(min_seconds, || {
+            let (xt, w, dyt) = (
+                flex(x.clone(), x_shape.clone()),
+                flex(wt.clone(), w_shape.clone()),
+                flex(dy.clone(), dy_shape.clone()),
+            );
+            let r = match pass {
+                Pass::Forward => {
+                    Flex::conv2d(xt, w, Some(flex(b.clone(), vec![g.c_out])), options.clone())
+                }
+                Pass::InputGrad => Flex::conv2d_x_backward(xt, w, dyt, options.clone()),
+                Pass::WeightGrad => Flex::conv2d_weight_backward(xt, w, dyt, options.clone()),
+            };
+            std::hint::black_box(r);
+        });
+        out.push(ConvTiming {
+            case: case.clone(),
+            pass,
+            threads: rayon::current_num_threads(),
+            ours_seconds: ours,
+            burn_seconds: burn,
+            ours_gflops: flops / ours / 1e9,
+            burn_gflops: flops / burn / 1e9,
+        });
+    }
+    out
+}
+
+/// The GEMM peak (a 1024³ product) at `threads`, GFLOP/s, as `awmvs bench gemm` measures it.
+pub fn gemm_peak_gflops(threads: usize, min_seconds: f64) -> f64 {
+    let square = GemmShape {
+        name: "square 1024".into(),
+        m: 1024,
+        n: 1024,
+        k: 1024,
+    };
+    measure_gemm(&square, threads, min_seconds).gflops
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cases_are_supported_and_a_tiny_case_is_timed() {
+        let cases = network_conv_cases(16, 12, 2);
+        assert_eq!(cases.len(), 10 + CELL_DIMS.len() + 1);
+        assert!(cases.iter().all(|c| c.geometry.supported()), "{cases:?}");
+        let r = measure_conv(&cases[0], 0.0);
+        assert_eq!(r.len(), 3);
+        assert!(r.iter().all(|t| t.ours_gflops > 0.0 && t.burn_gflops > 0.0));
+    }
+}

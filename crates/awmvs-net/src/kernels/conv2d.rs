@@ -1,0 +1,573 @@
+//! Stride-1, ungrouped 2-D convolution on f32 NCHW slices: forward, input gradient, weight
+//! gradient and bias gradient, as cache-sized GEMMs straight from NCHW.
+//!
+//! Every product puts the pixels on the long side (`m`, or `k` for the weight gradient), where
+//! the `gemm` crate's microkernel is fastest (docs/performance.md), and runs on tiles of whole
+//! output rows in parallel (rayon), so that even batch 1 uses every core:
+//!
+//! - **forward:** per tile, the im2col columns of its rows (`K = C_in·kh·kw` rows of `P_t`
+//!   pixels, a few hundred KiB, reused per thread), then `out[P_t, C_out] = cols · Wᵀ` written
+//!   straight into the NCHW output (column-major destination, no scatter). 1x1 convolutions
+//!   without padding skip the copy and read the input in place.
+//! - **input gradient:** the forward on `dy` with the weights transposed and flipped and the
+//!   complementary padding `d·(k−1) − p` (exact for stride 1).
+//! - **weight gradient:** per tile, `dWᵀ[K, C_out] += cols · dy_tileᵀ`, one partial sum per rayon
+//!   job, added at the end.
+//!
+//! # Shapes
+//! `x [N, C_in, H, W]`, `weight [C_out, C_in, kh, kw]`, `bias [C_out]`,
+//! `out / dy [N, C_out, H_out, W_out]` with `H_out = H + 2·p_h − d_h·(kh − 1)` (likewise W).
+
+use gemm::Parallelism;
+use rayon::prelude::*;
+use std::cell::RefCell;
+
+/// Output pixels per tile of the forward pass (rounded to whole rows).
+const TILE_PX: usize = 1024;
+/// Output pixels per tile of the weight gradient (its GEMM's inner dimension).
+const TILE_PX_WGRAD: usize = 2048;
+
+/// Geometry of one stride-1, ungrouped 2-D convolution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Conv2dGeometry {
+    pub batch: usize,
+    pub c_in: usize,
+    pub c_out: usize,
+    /// Input height and width.
+    pub height: usize,
+    pub width: usize,
+    /// Kernel height and width.
+    pub kh: usize,
+    pub kw: usize,
+    /// Dilation (rows, columns).
+    pub dilation: [usize; 2],
+    /// Zero padding on each side (rows, columns).
+    pub padding: [usize; 2],
+}
+
+impl Conv2dGeometry {
+    /// Output height; `None` when the kernel's extent exceeds the padded input.
+    pub fn h_out(&self) -> Option<usize> {
+        (self.height + 2 * self.padding[0]).checked_sub(self.dilation[0] * (self.kh - 1))
+    }
+
+    /// Output width; `None` when the kernel's extent exceeds the padded input.
+    pub fn w_out(&self) -> Option<usize> {
+        (self.width + 2 * self.padding[1]).checked_sub(self.dilation[1] * (self.kw - 1))
+    }
+
+    /// Rows of the im2col matrix: `C_in·kh·kw`.
+    pub fn k(&self) -> usize {
+        self.c_in * self.kh * self.kw
+    }
+
+    /// Whether these kernels handle the geometry: a non-empty output, and (for the input
+    /// gradient) padding no larger than the kernel's extent.
+    pub fn supported(&self) -> bool {
+        self.batch > 0
+            && self.c_in > 0
+            && self.c_out > 0
+            && self.kh > 0
+            && self.kw > 0
+            && self.dilation[0] > 0
+            && self.dilation[1] > 0
+            && self.h_out().is_some_and(|h| h > 0)
+            && self.w_out().is_some_and(|w| w > 0)
+            && self.padding[0] <= self.dilation[0] * (self.kh - 1)
+            && self.padding[1] <= self.dilation[1] * (self.kw - 1)
+    }
+
+    fn out_hw(&self) -> (usize, usize) {
+        (self.h_out().unwrap_or(0), self.w_out().unwrap_or(0))
+    }
+
+    /// The convolution whose forward pass is this one's input gradient: `dy` as input, the
+    /// transposed and flipped weights, padding `d·(k−1) − p`.
+    fn transposed(&self) -> Conv2dGeometry {
+        let (h_out, w_out) = self.out_hw();
+        Conv2dGeometry {
+            batch: self.batch,
+            c_in: self.c_out,
+            c_out: self.c_in,
+            height: h_out,
+            width: w_out,
+            kh: self.kh,
+            kw: self.kw,
+            dilation: self.dilation,
+            padding: [
+                self.dilation[0] * (self.kh - 1) - self.padding[0],
+                self.dilation[1] * (self.kw - 1) - self.padding[1],
+            ],
+        }
+    }
+
+    /// Whether the input can serve as its own im2col matrix (1x1, no padding).
+    fn is_pointwise(&self) -> bool {
+        self.kh == 1 && self.kw == 1 && self.padding == [0, 0]
+    }
+}
+
+/// A tile: batch item `n`, output rows `y0..y1`.
+#[derive(Debug, Clone, Copy)]
+struct Tile {
+    n: usize,
+    y0: usize,
+    y1: usize,
+}
+
+/// Tiles of whole output rows, about `target_px` pixels each, over every batch item; at least
+/// two per thread where the image has the rows for it.
+fn tiles(g: &Conv2dGeometry, target_px: usize) -> Vec<Tile> {
+    let (h_out, w_out) = g.out_hw();
+    let threads = rayon::current_num_threads().max(1);
+    let mut rows = (target_px / w_out.max(1)).clamp(1, h_out.max(1));
+    let wanted = 2 * threads;
+    while rows > 1 && g.batch * h_out.div_ceil(rows) < wanted {
+        rows = rows.div_ceil(2);
+    }
+    let mut out = Vec::with_capacity(g.batch * h_out.div_ceil(rows));
+    for n in 0..g.batch {
+        let mut y0 = 0;
+        while y0 < h_out {
+            let y1 = (y0 + rows).min(h_out);
+            out.push(Tile { n, y0, y1 });
+            y0 = y1;
+        }
+    }
+    out
+}
+
+thread_local! {
+    /// One im2col buffer per thread, grown as needed and reused by every tile.
+    static COLS: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Writes the im2col columns of output rows `y0..y1` of one image: row `kk = (ci·kh + ky)·kw + kx`
+/// holds, for each output pixel of the tile, the input value its tap `(ky, kx)` reads (zero in
+/// the padding).
+///
+/// # Shapes
+/// `x_n [C_in, H, W]` → `cols [K, (y1 − y0)·W_out]`
+fn im2col_rows(g: &Conv2dGeometry, x_n: &[f32], y0: usize, y1: usize, cols: &mut [f32]) {
+    let (_, w_out) = g.out_hw();
+    let pt = (y1 - y0) * w_out;
+    let (h, w) = (g.height, g.width);
+    let [dh, dw] = g.dilation;
+    let [ph, pw] = g.padding;
+    for ci in 0..g.c_in {
+        let plane = &x_n[ci * h * w..(ci + 1) * h * w];
+        for ky in 0..g.kh {
+            for kx in 0..g.kw {
+                let kk = (ci * g.kh + ky) * g.kw + kx;
+                let row = &mut cols[kk * pt..(kk + 1) * pt];
+                // Output columns whose input column `xo + kx·dw − pw` lies inside the image.
+                let shift = kx * dw;
+                let lo = pw.saturating_sub(shift).min(w_out);
+                let hi = (w + pw).saturating_sub(shift).min(w_out).max(lo);
+                for y in y0..y1 {
+                    let dst = &mut row[(y - y0) * w_out..(y - y0 + 1) * w_out];
+                    let iy = (y + ky * dh).wrapping_sub(ph);
+                    if iy >= h {
+                        dst.fill(0.0);
+                        continue;
+                    }
+                    dst[..lo].fill(0.0);
+                    dst[hi..].fill(0.0);
+                    if hi > lo {
+                        let ix0 = lo + shift - pw;
+                        dst[lo..hi].copy_from_slice(&plane[iy * w + ix0..iy * w + ix0 + (hi - lo)]);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A raw pointer that may cross threads; every tile writes a disjoint set of its elements.
+#[derive(Clone, Copy)]
+struct SharedMut(*mut f32);
+// SAFETY: used only to write disjoint elements from different rayon jobs (see each use).
+unsafe impl Send for SharedMut {}
+unsafe impl Sync for SharedMut {}
+
+impl SharedMut {
+    /// The pointer (a method, so that closures capture the whole `Send` wrapper).
+    fn ptr(self) -> *mut f32 {
+        self.0
+    }
+}
+
+/// Runs `f` with the tile's im2col matrix: the input itself for pointwise convolutions
+/// (`(pointer, column stride, row stride)` of `lhs(kk, p)`), the thread's buffer otherwise.
+fn with_cols<R>(
+    g: &Conv2dGeometry,
+    x: &[f32],
+    t: Tile,
+    f: impl FnOnce(*const f32, isize, isize) -> R,
+) -> R {
+    let (h_out, w_out) = g.out_hw();
+    let x_n = &x[t.n * g.c_in * g.height * g.width..(t.n + 1) * g.c_in * g.height * g.width];
+    let pt = (t.y1 - t.y0) * w_out;
+    if g.is_pointwise() {
+        debug_assert_eq!((h_out, w_out), (g.height, g.width));
+        // lhs(p, ci) = x_n[ci·H·W + y0·W + p]
+        let base = x_n[t.y0 * g.width..].as_ptr();
+        return f(base, (g.height * g.width) as isize, 1);
+    }
+    COLS.with(|buf| {
+        let mut cols = buf.borrow_mut();
+        let len = g.k() * pt;
+        if cols.len() < len {
+            cols.resize(len, 0.0);
+        }
+        im2col_rows(g, x_n, t.y0, t.y1, &mut cols[..len]);
+        // lhs(p, kk) = cols[kk·P_t + p]
+        f(cols.as_ptr(), pt as isize, 1)
+    })
+}
+
+/// The convolution `out = conv(x, weight) + bias`.
+///
+/// # Shapes
+/// `x [N, C_in, H, W]`, `weight [C_out, C_in, kh, kw]`, `bias [C_out]` → `[N, C_out, H_out, W_out]`
+///
+/// # Panics
+/// When the slice lengths do not match `g`, or `g` is not [`Conv2dGeometry::supported`].
+pub fn forward(g: &Conv2dGeometry, x: &[f32], weight: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
+    assert!(g.supported(), "conv2d kernel: unsupported geometry {g:?}");
+    let (h_out, w_out) = g.out_hw();
+    let hw_out = h_out * w_out;
+    let k = g.k();
+    assert_eq!(x.len(), g.batch * g.c_in * g.height * g.width, "conv2d: x");
+    assert_eq!(weight.len(), g.c_out * k, "conv2d: weight");
+    let mut out = vec![0.0f32; g.batch * g.c_out * hw_out];
+    if let Some(b) = bias {
+        assert_eq!(b.len(), g.c_out, "conv2d: bias");
+        for (i, plane) in out.chunks_mut(hw_out).enumerate() {
+            plane.fill(b[i % g.c_out]);
+        }
+    }
+    let dst = SharedMut(out.as_mut_ptr());
+    tiles(g, TILE_PX).into_par_iter().for_each(|t| {
+        let pt = (t.y1 - t.y0) * w_out;
+        with_cols(g, x, t, |lhs, lhs_cs, lhs_rs| {
+            // SAFETY: dst(p, co) = out[(n·C_out + co)·HW_out + y0·W_out + p] for p < P_t lies
+            // inside `out` and belongs to this tile alone (rows y0..y1 of image n); lhs(p, kk)
+            // stays inside the tile's columns (or the input, pointwise), rhs(kk, co) =
+            // weight[co·K + kk] inside `weight`.
+            unsafe {
+                gemm::gemm(
+                    pt,
+                    g.c_out,
+                    k,
+                    dst.ptr().add(t.n * g.c_out * hw_out + t.y0 * w_out),
+                    hw_out as isize,
+                    1,
+                    true,
+                    lhs,
+                    lhs_cs,
+                    lhs_rs,
+                    weight.as_ptr(),
+                    k as isize,
+                    1,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    Parallelism::None,
+                );
+            }
+        });
+    });
+    out
+}
+
+/// The gradient of the loss with respect to `x`, given `dy` (the gradient of the output).
+///
+/// # Shapes
+/// `weight [C_out, C_in, kh, kw]`, `dy [N, C_out, H_out, W_out]` → `[N, C_in, H, W]`
+pub fn input_grad(g: &Conv2dGeometry, weight: &[f32], dy: &[f32]) -> Vec<f32> {
+    assert!(g.supported(), "conv2d kernel: unsupported geometry {g:?}");
+    let t = g.transposed();
+    let (kh, kw) = (g.kh, g.kw);
+    // w_t[ci, co, ky, kx] = weight[co, ci, kh−1−ky, kw−1−kx]
+    let mut w_t = vec![0.0f32; weight.len()];
+    for co in 0..g.c_out {
+        for ci in 0..g.c_in {
+            for ky in 0..kh {
+                for kx in 0..kw {
+                    w_t[((ci * g.c_out + co) * kh + ky) * kw + kx] =
+                        weight[((co * g.c_in + ci) * kh + (kh - 1 - ky)) * kw + (kw - 1 - kx)];
+                }
+            }
+        }
+    }
+    let dx = forward(&t, dy, &w_t, None);
+    debug_assert_eq!(dx.len(), g.batch * g.c_in * g.height * g.width);
+    dx
+}
+
+/// The gradient with respect to the weights.
+///
+/// # Shapes
+/// `x [N, C_in, H, W]`, `dy [N, C_out, H_out, W_out]` → `[C_out, C_in, kh, kw]`
+pub fn weight_grad(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
+    assert!(g.supported(), "conv2d kernel: unsupported geometry {g:?}");
+    let (h_out, w_out) = g.out_hw();
+    let hw_out = h_out * w_out;
+    let k = g.k();
+    assert_eq!(x.len(), g.batch * g.c_in * g.height * g.width, "conv2d: x");
+    assert_eq!(dy.len(), g.batch * g.c_out * hw_out, "conv2d: dy");
+    let partial = |mut acc: Vec<f32>, t: Tile| {
+        let pt = (t.y1 - t.y0) * w_out;
+        with_cols(g, x, t, |lhs, lhs_cs, lhs_rs| {
+            // SAFETY: dst(kk, co) = acc[co·K + kk] inside `acc` (owned by this job);
+            // lhs(kk, p) is the transpose of the forward's lhs(p, kk), inside the same
+            // memory; rhs(p, co) = dy[(n·C_out + co)·HW_out + y0·W_out + p] inside `dy`.
+            unsafe {
+                gemm::gemm(
+                    k,
+                    g.c_out,
+                    pt,
+                    acc.as_mut_ptr(),
+                    k as isize,
+                    1,
+                    true,
+                    lhs,
+                    lhs_rs,
+                    lhs_cs,
+                    dy[t.n * g.c_out * hw_out + t.y0 * w_out..].as_ptr(),
+                    hw_out as isize,
+                    1,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    Parallelism::None,
+                );
+            }
+        });
+        acc
+    };
+    let zeros = || vec![0.0f32; g.c_out * k];
+    tiles(g, TILE_PX_WGRAD)
+        .into_par_iter()
+        .fold(zeros, partial)
+        .reduce(zeros, |mut a, b| {
+            a.iter_mut().zip(&b).for_each(|(a, b)| *a += b);
+            a
+        })
+}
+
+/// The gradient with respect to the bias: `dy` summed over batch and pixels.
+///
+/// # Shapes
+/// `dy [N, C_out, H_out, W_out]` → `[C_out]`
+pub fn bias_grad(g: &Conv2dGeometry, dy: &[f32]) -> Vec<f32> {
+    let (h_out, w_out) = g.out_hw();
+    let hw_out = h_out * w_out;
+    assert_eq!(dy.len(), g.batch * g.c_out * hw_out, "conv2d: dy");
+    (0..g.c_out)
+        .into_par_iter()
+        .map(|co| {
+            (0..g.batch)
+                .map(|n| {
+                    let plane = &dy[(n * g.c_out + co) * hw_out..(n * g.c_out + co + 1) * hw_out];
+                    // Pairwise-ish: sum in f64 per plane for an order-independent result.
+                    plane.iter().map(|&v| v as f64).sum::<f64>()
+                })
+                .sum::<f64>() as f32
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Direct (seven-loop) convolution, the definition.
+    fn reference(g: &Conv2dGeometry, x: &[f32], w: &[f32], b: &[f32]) -> Vec<f32> {
+        let (ho, wo) = g.out_hw();
+        let mut out = vec![0.0f64; g.batch * g.c_out * ho * wo];
+        for n in 0..g.batch {
+            for co in 0..g.c_out {
+                for y in 0..ho {
+                    for xo in 0..wo {
+                        let mut s = b[co] as f64;
+                        for ci in 0..g.c_in {
+                            for ky in 0..g.kh {
+                                for kx in 0..g.kw {
+                                    let iy =
+                                        (y + ky * g.dilation[0]) as isize - g.padding[0] as isize;
+                                    let ix =
+                                        (xo + kx * g.dilation[1]) as isize - g.padding[1] as isize;
+                                    if iy < 0
+                                        || ix < 0
+                                        || iy >= g.height as isize
+                                        || ix >= g.width as isize
+                                    {
+                                        continue;
+                                    }
+                                    let xv = x[((n * g.c_in + ci) * g.height + iy as usize)
+                                        * g.width
+                                        + ix as usize];
+                                    let wv = w[((co * g.c_in + ci) * g.kh + ky) * g.kw + kx];
+                                    s += xv as f64 * wv as f64;
+                                }
+                            }
+                        }
+                        out[((n * g.c_out + co) * ho + y) * wo + xo] = s;
+                    }
+                }
+            }
+        }
+        out.into_iter().map(|v| v as f32).collect()
+    }
+
+    fn values(len: usize, seed: u32) -> Vec<f32> {
+        // A small LCG: deterministic, no dependency.
+        let mut s = seed.wrapping_mul(2654435761).wrapping_add(12345);
+        (0..len)
+            .map(|_| {
+                s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+                (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+            })
+            .collect()
+    }
+
+    fn close(a: &[f32], b: &[f32], what: &str) {
+        assert_eq!(a.len(), b.len(), "{what}: lengths");
+        let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!((x - y).abs() <= 1e-4 * scale, "{what}[{i}]: {x} vs {y}");
+        }
+    }
+
+    /// Gradients by the definition: dx = Σ dy·w at the taps, dW = Σ dy·x.
+    fn reference_grads(
+        g: &Conv2dGeometry,
+        x: &[f32],
+        w: &[f32],
+        dy: &[f32],
+    ) -> (Vec<f32>, Vec<f32>) {
+        let (ho, wo) = g.out_hw();
+        let mut dx = vec![0.0f64; x.len()];
+        let mut dw = vec![0.0f64; w.len()];
+        for n in 0..g.batch {
+            for co in 0..g.c_out {
+                for y in 0..ho {
+                    for xo in 0..wo {
+                        let d = dy[((n * g.c_out + co) * ho + y) * wo + xo] as f64;
+                        for ci in 0..g.c_in {
+                            for ky in 0..g.kh {
+                                for kx in 0..g.kw {
+                                    let iy =
+                                        (y + ky * g.dilation[0]) as isize - g.padding[0] as isize;
+                                    let ix =
+                                        (xo + kx * g.dilation[1]) as isize - g.padding[1] as isize;
+                                    if iy < 0
+                                        || ix < 0
+                                        || iy >= g.height as isize
+                                        || ix >= g.width as isize
+                                    {
+                                        continue;
+                                    }
+                                    let xi = ((n * g.c_in + ci) * g.height + iy as usize) * g.width
+                                        + ix as usize;
+                                    let wi = ((co * g.c_in + ci) * g.kh + ky) * g.kw + kx;
+                                    dx[xi] += d * w[wi] as f64;
+                                    dw[wi] += d * x[xi] as f64;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        (
+            dx.into_iter().map(|v| v as f32).collect(),
+            dw.into_iter().map(|v| v as f32).collect(),
+        )
+    }
+
+    #[test]
+    fn forward_and_gradients_match_the_definition_on_odd_shapes() {
+        // Odd sizes (not multiples of any tile), 1 and 3 channels, dilation 1–4, 1x1 and 3x3,
+        // batch 2, and an over-padded-free asymmetric case (padding below the extent).
+        let cases = [
+            (2, 3, 5, 13, 11, 3, 1, 1),
+            (1, 1, 4, 9, 17, 3, 2, 2),
+            (1, 4, 1, 23, 7, 3, 3, 3),
+            (2, 5, 3, 10, 12, 3, 4, 4),
+            (1, 6, 2, 7, 9, 1, 1, 0),
+            (1, 3, 7, 31, 45, 3, 1, 1),
+            (1, 2, 3, 8, 8, 3, 2, 1),
+        ];
+        for (i, &(batch, c_in, c_out, height, width, k, d, p)) in cases.iter().enumerate() {
+            let g = Conv2dGeometry {
+                batch,
+                c_in,
+                c_out,
+                height,
+                width,
+                kh: k,
+                kw: k,
+                dilation: [d, d],
+                padding: [p, p],
+            };
+            assert!(g.supported(), "case {i}");
+            let x = values(batch * c_in * height * width, 1 + i as u32);
+            let w = values(c_out * g.k(), 100 + i as u32);
+            let b = values(c_out, 200 + i as u32);
+            let out = forward(&g, &x, &w, Some(&b));
+            close(
+                &out,
+                &reference(&g, &x, &w, &b),
+                &format!("case {i} forward"),
+            );
+            let dy = values(out.len(), 300 + i as u32);
+            let (dx_ref, dw_ref) = reference_grads(&g, &x, &w, &dy);
+            close(&input_grad(&g, &w, &dy), &dx_ref, &format!("case {i} dx"));
+            close(&weight_grad(&g, &x, &dy), &dw_ref, &format!("case {i} dW"));
+            let (ho, wo) = g.out_hw();
+            let db: Vec<f32> = (0..c_out)
+                .map(|co| {
+                    (0..batch)
+                        .flat_map(|n| {
+                            dy[(n * c_out + co) * ho * wo..(n * c_out + co + 1) * ho * wo].iter()
+                        })
+                        .sum()
+                })
+                .collect();
+            close(&bias_grad(&g, &dy), &db, &format!("case {i} db"));
+        }
+    }
+
+    #[test]
+    fn unsupported_geometries_are_refused() {
+        let g = Conv2dGeometry {
+            batch: 1,
+            c_in: 1,
+            c_out: 1,
+            height: 2,
+            width: 2,
+            kh: 3,
+            kw: 3,
+            dilation: [2, 2],
+            padding: [0, 0],
+        };
+        assert!(!g.supported(), "kernel larger than the input");
+        let over_padded = Conv2dGeometry {
+            padding: [5, 5],
+            height: 8,
+            width: 8,
+            ..g
+        };
+        assert!(
+            !over_padded.supported(),
+            "padding beyond the kernel's extent"
+        );
+    }
+}

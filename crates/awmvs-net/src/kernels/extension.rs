@@ -1,0 +1,252 @@
+//! The burn backend extension that routes [`super::conv2d`] and
+//! [`super::grid_sample_bilinear_zeros`] to our kernels: a plain implementation on `Flex`
+//! (inference, streaming) and one on `Autodiff<Flex, C>` that registers hand-written backward
+//! steps (training), keeping the inputs through burn's checkpointer like burn's own conv2d.
+
+use super::conv2d::{self as conv, Conv2dGeometry};
+use super::grid_sample::{self as gs, GridSampleGeometry};
+use burn::backend::autodiff::NodeId;
+use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::{FlexTensor, Layout};
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Backend, Flex, backend_extension};
+use burn::tensor::{Bytes, DType, Shape};
+
+#[backend_extension(Flex, Autodiff)]
+pub trait AwmvsKernels: Backend {
+    /// Stride-1, ungrouped conv2d with bias and symmetric zero padding.
+    ///
+    /// # Shapes
+    /// `x [N, C_in, H, W]`, `weight [C_out, C_in, kh, kw]`, `bias [C_out]` → `[N, C_out, H_out, W_out]`
+    fn awmvs_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        dilation_h: usize,
+        dilation_w: usize,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> FloatTensor<Self>;
+
+    /// Bilinear grid sample, zeros outside, `align_corners = true`.
+    ///
+    /// # Shapes
+    /// `src [N, C, H_in, W_in]`, `grid [N, H, W, 2]` → `[N, C, H, W]`
+    fn awmvs_grid_sample(src: FloatTensor<Self>, grid: FloatTensor<Self>) -> FloatTensor<Self>;
+}
+
+/// The f32 values of a flex tensor in row-major order (copied only when not contiguous).
+fn values(t: &FlexTensor) -> std::borrow::Cow<'_, [f32]> {
+    match t.as_slice::<f32>() {
+        Some(v) => std::borrow::Cow::Borrowed(v),
+        None => {
+            let c = t.to_contiguous();
+            std::borrow::Cow::Owned(c.as_slice::<f32>().map(<[f32]>::to_vec).unwrap_or_default())
+        }
+    }
+}
+
+fn dims(t: &FlexTensor) -> Vec<usize> {
+    t.layout().shape().iter().copied().collect()
+}
+
+fn tensor(values: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
+    FlexTensor::new(
+        Bytes::from_elems(values),
+        Layout::contiguous(Shape::from(shape)),
+        DType::F32,
+    )
+}
+
+fn conv_geometry(
+    x: &FlexTensor,
+    weight: &FlexTensor,
+    dilation: [usize; 2],
+    padding: [usize; 2],
+) -> Conv2dGeometry {
+    let xs = dims(x);
+    let ws = dims(weight);
+    Conv2dGeometry {
+        batch: xs[0],
+        c_in: xs[1],
+        c_out: ws[0],
+        height: xs[2],
+        width: xs[3],
+        kh: ws[2],
+        kw: ws[3],
+        dilation,
+        padding,
+    }
+}
+
+fn conv_forward(
+    x: &FlexTensor,
+    weight: &FlexTensor,
+    bias: &FlexTensor,
+    g: &Conv2dGeometry,
+) -> FlexTensor {
+    let out = conv::forward(g, &values(x), &values(weight), Some(&values(bias)));
+    let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
+    tensor(out, vec![g.batch, g.c_out, h_out, w_out])
+}
+
+fn grid_geometry(src: &FlexTensor, grid: &FlexTensor) -> GridSampleGeometry {
+    let s = dims(src);
+    let gr = dims(grid);
+    GridSampleGeometry {
+        batch: s[0],
+        channels: s[1],
+        h_in: s[2],
+        w_in: s[3],
+        h_out: gr[1],
+        w_out: gr[2],
+    }
+}
+
+fn grid_forward(src: &FlexTensor, grid: &FlexTensor) -> FlexTensor {
+    let g = grid_geometry(src, grid);
+    let out = gs::forward(&g, &values(src), &values(grid));
+    tensor(out, vec![g.batch, g.channels, g.h_out, g.w_out])
+}
+
+impl AwmvsKernels for Flex {
+    fn awmvs_conv2d(
+        x: FlexTensor,
+        weight: FlexTensor,
+        bias: FlexTensor,
+        dilation_h: usize,
+        dilation_w: usize,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> FlexTensor {
+        let g = conv_geometry(&x, &weight, [dilation_h, dilation_w], [pad_h, pad_w]);
+        conv_forward(&x, &weight, &bias, &g)
+    }
+
+    fn awmvs_grid_sample(src: FlexTensor, grid: FlexTensor) -> FlexTensor {
+        grid_forward(&src, &grid)
+    }
+}
+
+/// The backward step of [`AwmvsKernels::awmvs_conv2d`]: input, weight and bias gradients.
+#[derive(Debug)]
+struct Conv2dBackward;
+
+impl Backward<Flex, 3> for Conv2dBackward {
+    /// Checkpointed x and weight, and the dilation and padding.
+    type State = (NodeId, NodeId, [usize; 2], [usize; 2]);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x, node_weight, node_bias] = ops.parents;
+        let dy = grads.consume::<Flex>(&ops.node);
+        let (x_id, weight_id, dilation, padding) = ops.state;
+        let x: FlexTensor = checkpointer.retrieve_node_output(x_id);
+        let weight: FlexTensor = checkpointer.retrieve_node_output(weight_id);
+        let g = conv_geometry(&x, &weight, dilation, padding);
+        let dy_v = values(&dy);
+        if let Some(node) = node_x {
+            let dx = conv::input_grad(&g, &values(&weight), &dy_v);
+            grads.register::<Flex>(node.id, tensor(dx, dims(&x)));
+        }
+        if let Some(node) = node_weight {
+            let dw = conv::weight_grad(&g, &values(&x), &dy_v);
+            grads.register::<Flex>(node.id, tensor(dw, dims(&weight)));
+        }
+        if let Some(node) = node_bias {
+            let db = conv::bias_grad(&g, &dy_v);
+            grads.register::<Flex>(node.id, tensor(db, vec![g.c_out]));
+        }
+    }
+}
+
+/// The backward step of [`AwmvsKernels::awmvs_grid_sample`]: source and grid gradients.
+#[derive(Debug)]
+struct GridSampleBackward;
+
+impl Backward<Flex, 2> for GridSampleBackward {
+    /// Checkpointed source and grid.
+    type State = (NodeId, NodeId);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 2>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_src, node_grid] = ops.parents;
+        let dout = grads.consume::<Flex>(&ops.node);
+        let (src_id, grid_id) = ops.state;
+        let src: FlexTensor = checkpointer.retrieve_node_output(src_id);
+        let grid: FlexTensor = checkpointer.retrieve_node_output(grid_id);
+        let g = grid_geometry(&src, &grid);
+        let dout_v = values(&dout);
+        let grid_v = values(&grid);
+        if let Some(node) = node_src {
+            let d = gs::src_grad(&g, &grid_v, &dout_v);
+            grads.register::<Flex>(node.id, tensor(d, dims(&src)));
+        }
+        if let Some(node) = node_grid {
+            let d = gs::grid_grad(&g, &values(&src), &grid_v, &dout_v);
+            grads.register::<Flex>(node.id, tensor(d, dims(&grid)));
+        }
+    }
+}
+
+impl<C: CheckpointStrategy> AwmvsKernels for Autodiff<Flex, C> {
+    fn awmvs_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        dilation_h: usize,
+        dilation_w: usize,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> FloatTensor<Self> {
+        let dilation = [dilation_h, dilation_w];
+        let padding = [pad_h, pad_w];
+        let g = conv_geometry(x.primitive(), weight.primitive(), dilation, padding);
+        match Conv2dBackward
+            .prepare::<C>([x.node(), weight.node(), bias.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let x_id = prep.checkpoint(&x);
+                let weight_id = prep.checkpoint(&weight);
+                let out = conv_forward(x.primitive(), weight.primitive(), bias.primitive(), &g);
+                prep.finish((x_id, weight_id, dilation, padding), out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(conv_forward(
+                x.primitive(),
+                weight.primitive(),
+                bias.primitive(),
+                &g,
+            )),
+        }
+    }
+
+    fn awmvs_grid_sample(src: FloatTensor<Self>, grid: FloatTensor<Self>) -> FloatTensor<Self> {
+        match GridSampleBackward
+            .prepare::<C>([src.node(), grid.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let src_id = prep.checkpoint(&src);
+                let grid_id = prep.checkpoint(&grid);
+                let out = grid_forward(src.primitive(), grid.primitive());
+                prep.finish((src_id, grid_id), out)
+            }
+            OpsKind::UnTracked(prep) => {
+                prep.finish(grid_forward(src.primitive(), grid.primitive()))
+            }
+        }
+    }
+}
