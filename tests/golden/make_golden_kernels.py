@@ -18,6 +18,11 @@ Per case: `x` [N,Cin,H,W], `weight` [Cout,Cin,k,k], `bias` [Cout], `dout` [N,Cou
 `grid.*`: `src` [2,3,7,9], `grid` [2,5,6,2] (coordinates in [-1.2, 1.2], so some taps fall
 outside), `dout` [2,3,5,6] -> `out`, `dsrc`, `dgrid`; bilinear, zeros padding,
 align_corners=True.
+
+`lstm.*`: the ConvLSTM gate arithmetic: `gates` [2,12,5,7] (i, f, o, g blocks of 3 channels),
+`c` [2,3,5,7], `dh`, `dc` [2,3,5,7] -> `h_next`, `c_next`, `dgates`, `dc_prev` for the loss
+`sum(h_next * dh + c_next * dc)`, with `c_next = sigmoid(f) c + sigmoid(i) tanh(g)` and
+`h_next = sigmoid(o) tanh(c_next)` (D2HC's ConvLSTMCell).
 """
 
 import argparse
@@ -82,6 +87,29 @@ def grid_case(gen):
     }
 
 
+def lstm_case(gen):
+    gates = torch.randn(2, 12, 5, 7, generator=gen) * 2.0
+    c = torch.randn(2, 3, 5, 7, generator=gen)
+    dh = torch.randn(2, 3, 5, 7, generator=gen)
+    dc = torch.randn(2, 3, 5, 7, generator=gen)
+    g64 = gates.double().requires_grad_()
+    c64 = c.double().requires_grad_()
+    i, f, o, g = torch.split(g64, 3, dim=1)
+    c_next = torch.sigmoid(f) * c64 + torch.sigmoid(i) * torch.tanh(g)
+    h_next = torch.sigmoid(o) * torch.tanh(c_next)
+    (h_next * dh.double() + c_next * dc.double()).sum().backward()
+    return {
+        "lstm.gates": gates,
+        "lstm.c": c,
+        "lstm.dh": dh,
+        "lstm.dc": dc,
+        "lstm.h_next": h_next.detach(),
+        "lstm.c_next": c_next.detach(),
+        "lstm.dgates": g64.grad,
+        "lstm.dc_prev": c64.grad,
+    }
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
@@ -97,6 +125,7 @@ def main():
     for i, case in enumerate(CONV_CASES):
         tensors.update(conv_case(i, *case, gen))
     tensors.update(grid_case(gen))
+    tensors.update(lstm_case(gen))
     tensors = {k: v.contiguous() for k, v in tensors.items()}
     a.out.parent.mkdir(parents=True, exist_ok=True)
     save_file(tensors, str(a.out))

@@ -1,9 +1,8 @@
 //! A convolutional LSTM cell (no normalisation), D²HC's `ConvLSTMCell`.
 
-use crate::layers::{conv2d, tanh};
+use crate::layers::conv2d;
 use burn::module::Module;
 use burn::nn::conv::Conv2d;
-use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Tensor};
 
 /// One 3x3 conv computes all four gates at once (i, f, o, g in that order), the fastest layout.
@@ -30,12 +29,7 @@ impl ConvLstmCell {
     /// # Shapes
     /// `x [N, C_in, H, W]`, `h, c [N, C_h, H, W]` → `(h', c')`, both `[N, C_h, H, W]`
     pub fn forward(&self, x: Tensor<4>, h: Tensor<4>, c: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
-        let n = self.hidden_dim();
         let gates = crate::kernels::conv2d(&self.conv, Tensor::cat(vec![x, h], 1));
-        let gate = |k: usize| gates.clone().narrow(1, k * n, n);
-        let (i, f, o, g) = (gate(0), gate(1), gate(2), gate(3));
-        let c_next = sigmoid(f) * c + sigmoid(i) * tanh(g);
-        let h_next = sigmoid(o) * tanh(c_next.clone());
-        (h_next, c_next)
+        crate::kernels::lstm_update(gates, c)
     }
 }

@@ -835,3 +835,53 @@ fn grid_sample_kernel_matches_pytorch_and_burn_values_and_gradients() {
         ),
     );
 }
+
+#[test]
+fn lstm_gate_kernels_match_pytorch_and_burn_values_and_gradients() {
+    let g = Golden::open("kernels.safetensors");
+    let dev = Device::flex().autodiff();
+    let (dh, dc): (Tensor<4>, Tensor<4>) = (g.tensor("lstm.dh", &dev), g.tensor("lstm.dc", &dev));
+    let run = |ours: bool| {
+        let gates: Tensor<4> = g.tensor::<4>("lstm.gates", &dev).require_grad();
+        let c: Tensor<4> = g.tensor::<4>("lstm.c", &dev).require_grad();
+        let (h_next, c_next) = if ours {
+            awmvs_net::kernels::lstm_update(gates.clone(), c.clone())
+        } else {
+            // burn's elementwise ops, the formula of D²HC's ConvLSTMCell.
+            let n = c.dims()[1];
+            let gate = |k: usize| gates.clone().narrow(1, k * n, n);
+            let s = burn::tensor::activation::sigmoid;
+            let c_next = s(gate(1)) * c.clone() + s(gate(0)) * gate(3).tanh();
+            (s(gate(2)) * c_next.clone().tanh(), c_next)
+        };
+        let loss = (h_next.clone() * dh.clone()).sum() + (c_next.clone() * dc.clone()).sum();
+        let grads = loss.backward();
+        (
+            h_next.inner(),
+            c_next.inner(),
+            gates.grad(&grads).expect("dgates"),
+            c.grad(&grads).expect("dc"),
+        )
+    };
+    let (h, c, dgates, dc_prev) = run(true);
+    check(&g, "lstm.h_next", h.clone());
+    check(&g, "lstm.c_next", c.clone());
+    check(&g, "lstm.dgates", dgates.clone());
+    check(&g, "lstm.dc_prev", dc_prev.clone());
+    let (bh, bc, bdg, bdc) = run(false);
+    for (what, a, b) in [
+        ("h_next", to_vec(h).1, to_vec(bh).1),
+        ("c_next", to_vec(c).1, to_vec(bc).1),
+        ("dgates", to_vec(dgates).1, to_vec(bdg).1),
+        ("dc_prev", to_vec(dc_prev).1, to_vec(bdc).1),
+    ] {
+        let e = max_rel_err(&format!("lstm {what} vs burn"), &a, &b);
+        assert!(e <= TOL, "lstm {what}: ours vs burn {e:.3e}");
+    }
+    // Without a tape too.
+    let flex = Device::flex();
+    let (h, c) =
+        awmvs_net::kernels::lstm_update(g.tensor("lstm.gates", &flex), g.tensor("lstm.c", &flex));
+    check(&g, "lstm.h_next", h);
+    check(&g, "lstm.c_next", c);
+}

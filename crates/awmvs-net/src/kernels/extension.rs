@@ -5,6 +5,7 @@
 
 use super::conv2d::{self as conv, Conv2dGeometry};
 use super::grid_sample::{self as gs, GridSampleGeometry};
+use super::lstm_gates::{self as lstm, GateGeometry};
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
 use burn::backend::autodiff::grads::Gradients;
@@ -35,6 +36,18 @@ pub trait AwmvsKernels: Backend {
     /// # Shapes
     /// `src [N, C, H_in, W_in]`, `grid [N, H, W, 2]` → `[N, C, H, W]`
     fn awmvs_grid_sample(src: FloatTensor<Self>, grid: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    /// The ConvLSTM cell state `c' = σ(f)·c + σ(i)·tanh(g)`.
+    ///
+    /// # Shapes
+    /// `gates [N, 4C, H, W]` (i, f, o, g), `c [N, C, H, W]` → `[N, C, H, W]`
+    fn awmvs_lstm_cell_state(gates: FloatTensor<Self>, c: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    /// The ConvLSTM output `h' = σ(o)·tanh(c')`.
+    ///
+    /// # Shapes
+    /// `gates [N, 4C, H, W]`, `c_next [N, C, H, W]` → `[N, C, H, W]`
+    fn awmvs_lstm_hidden(gates: FloatTensor<Self>, c_next: FloatTensor<Self>) -> FloatTensor<Self>;
 }
 
 /// The f32 values of a flex tensor in row-major order (copied only when not contiguous).
@@ -111,6 +124,29 @@ fn grid_forward(src: &FlexTensor, grid: &FlexTensor) -> FlexTensor {
     tensor(out, vec![g.batch, g.channels, g.h_out, g.w_out])
 }
 
+fn gate_geometry(gates: &FlexTensor, state: &FlexTensor) -> GateGeometry {
+    let s = dims(state);
+    debug_assert_eq!(dims(gates)[1], 4 * s[1]);
+    GateGeometry {
+        batch: s[0],
+        channels: s[1],
+        pixels: s[2..].iter().product(),
+    }
+}
+
+fn lstm_cell_state(gates: &FlexTensor, c: &FlexTensor) -> FlexTensor {
+    let g = gate_geometry(gates, c);
+    tensor(lstm::cell_state(&g, &values(gates), &values(c)), dims(c))
+}
+
+fn lstm_hidden(gates: &FlexTensor, c_next: &FlexTensor) -> FlexTensor {
+    let g = gate_geometry(gates, c_next);
+    tensor(
+        lstm::hidden(&g, &values(gates), &values(c_next)),
+        dims(c_next),
+    )
+}
+
 impl AwmvsKernels for Flex {
     fn awmvs_conv2d(
         x: FlexTensor,
@@ -127,6 +163,80 @@ impl AwmvsKernels for Flex {
 
     fn awmvs_grid_sample(src: FlexTensor, grid: FlexTensor) -> FlexTensor {
         grid_forward(&src, &grid)
+    }
+
+    fn awmvs_lstm_cell_state(gates: FlexTensor, c: FlexTensor) -> FlexTensor {
+        lstm_cell_state(&gates, &c)
+    }
+
+    fn awmvs_lstm_hidden(gates: FlexTensor, c_next: FlexTensor) -> FlexTensor {
+        lstm_hidden(&gates, &c_next)
+    }
+}
+
+/// The backward step of [`AwmvsKernels::awmvs_lstm_cell_state`] (`hidden == false`) or
+/// [`AwmvsKernels::awmvs_lstm_hidden`] (`hidden == true`): gradients of the gates and the state.
+#[derive(Debug)]
+struct LstmGatesBackward {
+    hidden: bool,
+}
+
+impl Backward<Flex, 2> for LstmGatesBackward {
+    /// Checkpointed gates and state (`c` or `c'`).
+    type State = (NodeId, NodeId);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 2>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_gates, node_state] = ops.parents;
+        let dout = grads.consume::<Flex>(&ops.node);
+        let (gates_id, state_id) = ops.state;
+        let gates: FlexTensor = checkpointer.retrieve_node_output(gates_id);
+        let state: FlexTensor = checkpointer.retrieve_node_output(state_id);
+        let g = gate_geometry(&gates, &state);
+        let (gv, sv, dv) = (values(&gates), values(&state), values(&dout));
+        let (d_gates, d_state) = if self.hidden {
+            lstm::hidden_backward(&g, &gv, &sv, &dv)
+        } else {
+            lstm::cell_state_backward(&g, &gv, &sv, &dv)
+        };
+        if let Some(node) = node_gates {
+            grads.register::<Flex>(node.id, tensor(d_gates, dims(&gates)));
+        }
+        if let Some(node) = node_state {
+            grads.register::<Flex>(node.id, tensor(d_state, dims(&state)));
+        }
+    }
+}
+
+/// The autodiff wrapper of both LSTM gate ops.
+fn lstm_tracked<C: CheckpointStrategy>(
+    gates: FloatTensor<Autodiff<Flex, C>>,
+    state: FloatTensor<Autodiff<Flex, C>>,
+    hidden: bool,
+) -> FloatTensor<Autodiff<Flex, C>> {
+    let run = |g: &FlexTensor, s: &FlexTensor| {
+        if hidden {
+            lstm_hidden(g, s)
+        } else {
+            lstm_cell_state(g, s)
+        }
+    };
+    match (LstmGatesBackward { hidden })
+        .prepare::<C>([gates.node(), state.node()])
+        .compute_bound()
+        .stateful()
+    {
+        OpsKind::Tracked(mut prep) => {
+            let gates_id = prep.checkpoint(&gates);
+            let state_id = prep.checkpoint(&state);
+            let out = run(gates.primitive(), state.primitive());
+            prep.finish((gates_id, state_id), out)
+        }
+        OpsKind::UnTracked(prep) => prep.finish(run(gates.primitive(), state.primitive())),
     }
 }
 
@@ -248,5 +358,13 @@ impl<C: CheckpointStrategy> AwmvsKernels for Autodiff<Flex, C> {
                 prep.finish(grid_forward(src.primitive(), grid.primitive()))
             }
         }
+    }
+
+    fn awmvs_lstm_cell_state(gates: FloatTensor<Self>, c: FloatTensor<Self>) -> FloatTensor<Self> {
+        lstm_tracked::<C>(gates, c, false)
+    }
+
+    fn awmvs_lstm_hidden(gates: FloatTensor<Self>, c_next: FloatTensor<Self>) -> FloatTensor<Self> {
+        lstm_tracked::<C>(gates, c_next, true)
     }
 }

@@ -8,14 +8,58 @@
 //! device (wgpu, cuda) or an unsupported geometry they run burn's own op. Same numbers either
 //! way (tests against burn's op and the PyTorch golden files, 1e-4 relative).
 
+/// Defines a function whose body is compiled three times, for the build's baseline, for AVX2 +
+/// FMA and for AVX-512, and picks at run time the best the CPU has (`is_x86_feature_detected!`,
+/// cached by std): one binary that uses AVX-512 where it exists and still runs where it does
+/// not. For elementwise loops the compiler vectorises; the GEMMs dispatch on their own (`gemm`).
+macro_rules! simd_fn {
+    ($(#[$m:meta])* fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        $(#[$m])*
+        #[allow(clippy::too_many_arguments)]
+        fn $name($($arg: $ty),*) {
+            #[inline(always)]
+            #[allow(clippy::too_many_arguments)]
+            fn body($($arg: $ty),*) $body
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f,avx2,fma")]
+            #[allow(clippy::too_many_arguments)]
+            fn avx512($($arg: $ty),*) {
+                body($($arg),*)
+            }
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2,fma")]
+            #[allow(clippy::too_many_arguments)]
+            fn avx2($($arg: $ty),*) {
+                body($($arg),*)
+            }
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU has the features `avx512` is compiled for (just checked).
+                    return unsafe { avx512($($arg),*) };
+                }
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: the CPU has the features `avx2` is compiled for (just checked).
+                    return unsafe { avx2($($arg),*) };
+                }
+            }
+            body($($arg),*)
+        }
+    };
+}
+
 pub mod conv2d;
 mod extension;
 pub mod grid_sample;
+pub mod lstm_gates;
 
 use burn::backend::Dispatch;
 use burn::module::Param;
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
+use burn::tensor::activation::sigmoid;
 use burn::tensor::ops::{GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
 use burn::tensor::{DType, Device, Tensor};
 pub use conv2d::Conv2dGeometry;
@@ -25,6 +69,22 @@ pub use grid_sample::GridSampleGeometry;
 /// Whether tensors on `device` run on flex (the CPU backend), with or without autodiff.
 pub fn is_flex(device: &Device) -> bool {
     device.clone().inner() == Device::flex()
+}
+
+/// The environment variable that switches our kernels off: `AWMVS_KERNELS=burn` runs burn's own
+/// ops everywhere (for comparisons such as `benches/compare_kernels.sh`, or to rule our kernels
+/// out when hunting a bug). Read once per process.
+pub const KERNELS_ENV: &str = "AWMVS_KERNELS";
+
+/// Whether our kernels are in use (`AWMVS_KERNELS` is not `burn`).
+pub fn enabled() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var(KERNELS_ENV).map_or(true, |v| v != "burn"))
+}
+
+/// Whether our kernels run for tensors on `device`: enabled and on flex.
+fn ours(device: &Device) -> bool {
+    enabled() && is_flex(device)
 }
 
 /// `conv.forward(x)` through our kernel where it applies (flex, f32, stride 1, one group, bias,
@@ -55,7 +115,7 @@ pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
 
 /// The geometry of `conv` on `x` when our kernel handles it.
 fn conv_geometry(conv: &Conv2d, x: &Tensor<4>) -> Option<Conv2dGeometry> {
-    if !is_flex(&x.device()) || x.dtype() != DType::F32 || conv.bias.is_none() {
+    if !ours(&x.device()) || x.dtype() != DType::F32 || conv.bias.is_none() {
         return None;
     }
     if conv.stride != [1, 1] || conv.groups != 1 {
@@ -94,14 +154,14 @@ fn conv_geometry(conv: &Conv2d, x: &Tensor<4>) -> Option<Conv2dGeometry> {
 pub fn grid_sample_bilinear_zeros(src: Tensor<4>, grid: Tensor<4>) -> Tensor<4> {
     let [n, _, h_in, w_in] = src.dims();
     let [n_grid, _, _, two] = grid.dims();
-    let ours = is_flex(&src.device())
+    let use_ours = ours(&src.device())
         && src.dtype() == DType::F32
         && grid.dtype() == DType::F32
         && n == n_grid
         && two == 2
         && h_in > 0
         && w_in > 0;
-    if ours {
+    if use_ours {
         return Tensor::from_dispatch(<Dispatch as AwmvsKernels>::awmvs_grid_sample(
             src.into_dispatch(),
             grid.into_dispatch(),
@@ -111,4 +171,36 @@ pub fn grid_sample_bilinear_zeros(src: Tensor<4>, grid: Tensor<4>) -> Tensor<4> 
         .with_padding_mode(GridSamplePaddingMode::Zeros)
         .with_align_corners(true);
     src.grid_sample_2d(grid, options)
+}
+
+/// One ConvLSTM update from the cell's gate pre-activations: `c' = σ(f)·c + σ(i)·tanh(g)`,
+/// `h' = σ(o)·tanh(c')`, returned as `(h', c')`; fused kernels on flex (f32), burn's
+/// elementwise ops otherwise.
+///
+/// # Shapes
+/// `gates [N, 4C, H, W]` (i, f, o, g blocks of C channels), `c [N, C, H, W]` → `(h', c')`, both
+/// `[N, C, H, W]`
+pub fn lstm_update(gates: Tensor<4>, c: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
+    let [_, four_c, _, _] = gates.dims();
+    let use_ours = ours(&gates.device())
+        && gates.dtype() == DType::F32
+        && c.dtype() == DType::F32
+        && four_c == 4 * c.dims()[1];
+    if use_ours {
+        let c_next = Tensor::<4>::from_dispatch(<Dispatch as AwmvsKernels>::awmvs_lstm_cell_state(
+            gates.clone().into_dispatch(),
+            c.into_dispatch(),
+        ));
+        let h_next = Tensor::from_dispatch(<Dispatch as AwmvsKernels>::awmvs_lstm_hidden(
+            gates.into_dispatch(),
+            c_next.clone().into_dispatch(),
+        ));
+        return (h_next, c_next);
+    }
+    let n = four_c / 4;
+    let gate = |k: usize| gates.clone().narrow(1, k * n, n);
+    let (i, f, o, g) = (gate(0), gate(1), gate(2), gate(3));
+    let c_next = sigmoid(f) * c + sigmoid(i) * crate::layers::tanh(g);
+    let h_next = sigmoid(o) * crate::layers::tanh(c_next.clone());
+    (h_next, c_next)
 }
