@@ -43,7 +43,9 @@ OWN_KERNEL = re.compile(
 # burn's module-level composites and ops (burn-tensor's `module` and `activation` functions, and
 # burn-nn modules built from tensor ops).
 MODULE_OP = re.compile(
-    r"burn_tensor::tensor::(?:module|activation)::(\w+)|burn_nn::modules::[\w:]*?(\w+)::forward"
+    r"burn_tensor::tensor::(?:module|activation)::(?:base::)?(\w+)"
+    r"|burn_nn::modules::[\w:]*?(\w+)::forward"
+    r"|burn_tensor::tensor::api::[\w:<>, ]*?::(grid_sample_2d)\b"
 )
 # A backward step of burn-autodiff (the struct names the op whose gradient it computes).
 BACKWARD_STEP = re.compile(r"<burn_autodiff::ops::[\w:]*?(\w+) as burn_autodiff::ops::backward")
@@ -68,6 +70,12 @@ def classify(frames):
         m = OWN_KERNEL.search(f)
         if m:
             return phase, f"awmvs {m.group(1)} {m.group(2)}"
+    # burn's grid_sample (a composite of gathers; its backward scatters) and our warp over it.
+    if any("grid_sample" in f or "WarpGeometry::warp" in f for f in frames):
+        if phase == "backward" and any("scatter" in f for f in frames):
+            return phase, "grid_sample_2d (burn, scatter)"
+        if phase != "backward":
+            return phase, "grid_sample_2d (burn)"
     for f in outer_first:
         for pat, name in GRADIENT_PATTERNS:
             if pat.search(f):
@@ -80,7 +88,7 @@ def classify(frames):
     for f in outer_first:
         m = MODULE_OP.search(f)
         if m:
-            return phase, m.group(1) or m.group(2)
+            return phase, m.group(1) or m.group(2) or m.group(3)
     for f in outer_first:
         m = FLEX_OP.search(f)
         if m:

@@ -6,6 +6,7 @@ use crate::NetError;
 use crate::batch::{BatchDims, MvsBatch};
 use crate::cost::{CostAccumulator, CostMode};
 use crate::drenet::{DreNet, FEATURE_CHANNELS};
+use crate::feature_cache::FeatureCache;
 use crate::gate::GateNet;
 use crate::hu_lstm::{HuLstm, HuLstmState};
 use crate::offset_head::{OffsetHead, OffsetRange, bound_offset};
@@ -147,6 +148,17 @@ impl AwmvsNet {
     /// `per_view` runs DRENet one view at a time (lower peak memory at inference); otherwise
     /// all `B·V` images go through in one call.
     pub(crate) fn prepare(&self, batch: &MvsBatch, per_view: bool) -> Result<Sweep, NetError> {
+        self.prepare_cached(batch, per_view, None)
+    }
+
+    /// [`prepare`](Self::prepare), taking each view's features from `cache` when it has them
+    /// (per view only; the cache returns exactly what DRENet computed).
+    pub(crate) fn prepare_cached(
+        &self,
+        batch: &MvsBatch,
+        per_view: bool,
+        mut cache: Option<&mut FeatureCache>,
+    ) -> Result<Sweep, NetError> {
         let dims = batch.dims()?;
         let BatchDims {
             batch: b,
@@ -161,7 +173,13 @@ impl AwmvsNet {
             |t: &Tensor<5>, i: usize, ch: usize| t.clone().narrow(1, i, 1).reshape([b, ch, h, w]);
         let mut feats: Vec<Tensor<4>> = if per_view {
             (0..v)
-                .map(|i| self.feature.forward(view(&batch.images, i, 3)))
+                .map(|i| {
+                    let image = view(&batch.images, i, 3);
+                    match cache.as_deref_mut() {
+                        Some(c) => c.get_or_compute(image, |x| self.feature.forward(x)),
+                        None => self.feature.forward(image),
+                    }
+                })
                 .collect()
         } else {
             let all = self
@@ -274,6 +292,17 @@ impl AwmvsNet {
     /// [`infer_streaming`](Self::infer_streaming) one slice at a time: features and warp
     /// geometry are computed here, each [`Streaming::step`] then runs one slice.
     pub fn streaming<'a>(&'a self, batch: &'a MvsBatch) -> Result<Streaming<'a>, NetError> {
-        Streaming::new(self, batch)
+        Streaming::new(self, batch, None)
+    }
+
+    /// [`streaming`](Self::streaming) with each view's DRENet features taken from `cache` when
+    /// it holds them (and kept there otherwise): the same numbers, computed once per view of a
+    /// scene instead of once per reference that uses it.
+    pub fn streaming_cached<'a>(
+        &'a self,
+        batch: &'a MvsBatch,
+        cache: &mut FeatureCache,
+    ) -> Result<Streaming<'a>, NetError> {
+        Streaming::new(self, batch, Some(cache))
     }
 }

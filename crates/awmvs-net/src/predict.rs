@@ -8,7 +8,7 @@
 
 use crate::data::{Sample, collate};
 use crate::plane_sweep::{PlaneSweepConfig, plane_sweep};
-use crate::{AwmvsNet, NetError};
+use crate::{AwmvsNet, FeatureCache, NetError};
 use awmvs_core::colormap::{colorize_depth, colorize_unit};
 use awmvs_core::{Camera, DepthHypotheses, DepthMap, DepthRange, DepthSampling, Grid, RgbImage};
 use awmvs_io::{DepthLine, IoError, MvsCam, PairEntry, PairList, PredictionFolder, Scene};
@@ -354,24 +354,31 @@ pub fn predict_view(
     cfg: &PredictConfig,
     device: &Device,
 ) -> Result<ViewPrediction, NetError> {
-    predict_view_with(net, scene, i, cfg, device, |_, _| {})
+    predict_view_with(net, scene, i, cfg, device, None, |_, _| {})
 }
 
 /// [`predict_view`], calling `on_slice(done, D)` after each depth slice (for progress bars:
-/// one view at 1600x1200 and D = 512 takes hours on a CPU).
+/// one view at 1600x1200 and D = 512 takes hours on a CPU), and taking the views' features from
+/// `cache` where it has them (a scene's views recur as sources of many references; the numbers
+/// are the same with or without it).
 pub fn predict_view_with(
     net: &AwmvsNet,
     scene: &Scene,
     i: usize,
     cfg: &PredictConfig,
     device: &Device,
+    cache: Option<&mut FeatureCache>,
     on_slice: impl FnMut(usize, usize),
 ) -> Result<ViewPrediction, NetError> {
     let prepared = prepare_input(scene, i, cfg)?;
     let (w, h) = prepared.sample.gt.dims();
     let (batch, _) = collate(std::slice::from_ref(&prepared.sample), device)
         .map_err(|e| NetError::Invalid(e.to_string()))?;
-    let out = net.streaming(&batch)?.finish_with(on_slice)?;
+    let streaming = match cache {
+        Some(c) => net.streaming_cached(&batch, c)?,
+        None => net.streaming(&batch)?,
+    };
+    let out = streaming.finish_with(on_slice)?;
     let to_grid = |t: burn::tensor::Tensor<3>| -> Result<Grid<f32>, NetError> {
         let v = t
             .into_data()

@@ -9,6 +9,7 @@
 
 use crate::NetError;
 use crate::batch::{BatchDims, MvsBatch};
+use crate::feature_cache::FeatureCache;
 use crate::hu_lstm::{H4_CHANNELS, HuLstmState};
 use crate::model::{AwmvsNet, InferOutput, Sweep};
 use crate::offset_head::bound_offset;
@@ -89,8 +90,12 @@ pub struct Streaming<'a> {
 }
 
 impl<'a> Streaming<'a> {
-    pub(crate) fn new(net: &'a AwmvsNet, batch: &'a MvsBatch) -> Result<Self, NetError> {
-        let sweep = net.prepare(batch, true)?;
+    pub(crate) fn new(
+        net: &'a AwmvsNet,
+        batch: &'a MvsBatch,
+        cache: Option<&mut FeatureCache>,
+    ) -> Result<Self, NetError> {
+        let sweep = net.prepare_cached(batch, true, cache)?;
         let BatchDims {
             batch: b,
             height: h,

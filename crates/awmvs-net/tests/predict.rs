@@ -77,3 +77,40 @@ fn a_view_without_sources_is_a_clear_error() {
         "{err}"
     );
 }
+
+#[test]
+fn the_feature_cache_gives_bit_identical_depth_maps_and_computes_each_view_once() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = scene(&tmp.path().join("scene"));
+    let dev = device(DeviceKind::Cpu).unwrap();
+    let net = AwmvsNet::new(NetConfig::default(), &dev).unwrap();
+    let cfg = PredictConfig {
+        views: 3,
+        depth_num: 4,
+        ..Default::default()
+    };
+    let mut cache = awmvs_net::FeatureCache::new(64);
+    for i in 0..3 {
+        let plain = predict_view(&net, &scene, i, &cfg, &dev).unwrap();
+        let cached = awmvs_net::predict::predict_view_with(
+            &net,
+            &scene,
+            i,
+            &cfg,
+            &dev,
+            Some(&mut cache),
+            |_, _| {},
+        )
+        .unwrap();
+        assert_eq!(plain.depth.data(), cached.depth.data(), "view {i} depth");
+        assert_eq!(
+            plain.confidence.data(),
+            cached.confidence.data(),
+            "view {i}"
+        );
+    }
+    // 3 references x 3 views. At 42x34 a reference is centre-cropped to 40x32 while a source is
+    // resized to 40x32, so each view has two prepared images: 3 reference and 3 source images
+    // are computed (misses) and the other 3 uses are hits.
+    assert_eq!(cache.stats(), (3, 6));
+}

@@ -5,6 +5,8 @@
 use crate::{PipelineConfig, PipelineError, load_net};
 use awmvs_io::{PredictionFolder, Scene};
 use awmvs_net::DeviceKind;
+use awmvs_net::FeatureCache;
+use awmvs_net::feature_cache::DEFAULT_FEATURE_CACHE_MB;
 use awmvs_net::predict::{
     DepthMethod, expected_prediction_cam, plane_sweep_view, predict_view_with,
     prediction_is_complete, view_sources, write_pairs, write_prediction,
@@ -12,8 +14,9 @@ use awmvs_net::predict::{
 use std::collections::HashMap;
 use std::path::Path;
 
-/// How to run [`predict_scene`].
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+/// How to run [`predict_scene`] (nothing here changes the numbers, so none of it is saved in
+/// `predict.toml`).
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct PredictRun {
     /// Compute device of the network.
     pub device: DeviceKind,
@@ -24,6 +27,21 @@ pub struct PredictRun {
     pub expectation: bool,
     /// Predict every view again instead of resuming (see [`predict_scene`]).
     pub overwrite: bool,
+    /// Memory for DRENet features kept across reference views, MiB (0: none): each view's
+    /// features are computed once per scene instead of once per reference that uses it.
+    pub feature_cache_mb: usize,
+}
+
+impl Default for PredictRun {
+    fn default() -> Self {
+        Self {
+            device: DeviceKind::default(),
+            only: None,
+            expectation: false,
+            overwrite: false,
+            feature_cache_mb: DEFAULT_FEATURE_CACHE_MB,
+        }
+    }
 }
 
 /// What [`predict_scene`] reports as it goes (for progress bars and logs).
@@ -156,14 +174,21 @@ pub fn predict_scene(
         steps_per_view,
     });
     let mut skipped = Vec::new();
+    let mut cache = FeatureCache::new(run.feature_cache_mb);
     for (n, &i) in todo.iter().enumerate() {
         let id = scene.files.views[i].id;
         on_event(PredictEvent::ViewStarted { id, n });
         let clock = std::time::Instant::now();
         let predicted = match &net {
-            Some(net) => predict_view_with(net, scene, i, &cfg.predict, &device, |k, _| {
-                on_event(PredictEvent::Step { done: k })
-            }),
+            Some(net) => predict_view_with(
+                net,
+                scene,
+                i,
+                &cfg.predict,
+                &device,
+                Some(&mut cache),
+                |k, _| on_event(PredictEvent::Step { done: k }),
+            ),
             None => plane_sweep_view(scene, i, &cfg.predict),
         };
         match predicted {

@@ -69,6 +69,12 @@ pub struct Args {
     /// run's config and the view's camera and depth range are unchanged.
     #[arg(long)]
     pub overwrite: bool,
+    /// Memory for DRENet features kept across reference views, MiB (0: none). Every view is a
+    /// source of several references; with the cache its features are computed once per scene.
+    /// The depth maps are identical either way. A 160x128 view takes 2.5 MiB, a 1600x1200 one
+    /// 234 MiB.
+    #[arg(long, default_value_t = awmvs_net::feature_cache::DEFAULT_FEATURE_CACHE_MB, value_name = "MIB")]
+    pub feature_cache_mb: usize,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -138,6 +144,7 @@ impl Args {
             only: self.only.clone(),
             expectation: false,
             overwrite: self.overwrite,
+            feature_cache_mb: self.feature_cache_mb,
         }
     }
 }

@@ -284,7 +284,7 @@ fn evaluate_run(
             device: run.train.device,
             expectation,
             overwrite: true,
-            only: None,
+            ..PredictRun::default()
         };
         predict_scene(&s.scene, &file, &out, &options)?;
         let depth = awmvs_eval::eval_depth(&out.join("depth"), &s.scene, &eval.depth)
