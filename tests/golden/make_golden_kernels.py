@@ -19,6 +19,10 @@ Per case: `x` [N,Cin,H,W], `weight` [Cout,Cin,k,k], `bias` [Cout], `dout` [N,Cou
 outside), `dout` [2,3,5,6] -> `out`, `dsrc`, `dgrid`; bilinear, zeros padding,
 align_corners=True.
 
+`conv3d.*`: the offset head's conv3d 3x3x3 with zero padding 1 (stride 1, bias) run as conv2d
+slices: `x` [2,3,5,7,9], `weight` [2,3,3,3,3], `bias` [2], `dout` [2,2,5,7,9] -> `out`, `dx`,
+`dweight`, `dbias`.
+
 `lstm.*`: the ConvLSTM gate arithmetic: `gates` [2,12,5,7] (i, f, o, g blocks of 3 channels),
 `c` [2,3,5,7], `dh`, `dc` [2,3,5,7] -> `h_next`, `c_next`, `dgates`, `dc_prev` for the loss
 `sum(h_next * dh + c_next * dc)`, with `c_next = sigmoid(f) c + sigmoid(i) tanh(g)` and
@@ -87,6 +91,28 @@ def grid_case(gen):
     }
 
 
+def conv3d_case(gen):
+    x = torch.randn(2, 3, 5, 7, 9, generator=gen)
+    weight = torch.randn(2, 3, 3, 3, 3, generator=gen) * 0.3
+    bias = torch.randn(2, generator=gen)
+    dout = torch.randn(2, 2, 5, 7, 9, generator=gen)
+    x64 = x.double().requires_grad_()
+    w64 = weight.double().requires_grad_()
+    b64 = bias.double().requires_grad_()
+    out = F.conv3d(x64, w64, b64, stride=1, padding=1)
+    (out * dout.double()).sum().backward()
+    return {
+        "conv3d.x": x,
+        "conv3d.weight": weight,
+        "conv3d.bias": bias,
+        "conv3d.dout": dout,
+        "conv3d.out": out.detach(),
+        "conv3d.dx": x64.grad,
+        "conv3d.dweight": w64.grad,
+        "conv3d.dbias": b64.grad,
+    }
+
+
 def lstm_case(gen):
     gates = torch.randn(2, 12, 5, 7, generator=gen) * 2.0
     c = torch.randn(2, 3, 5, 7, generator=gen)
@@ -126,6 +152,7 @@ def main():
         tensors.update(conv_case(i, *case, gen))
     tensors.update(grid_case(gen))
     tensors.update(lstm_case(gen))
+    tensors.update(conv3d_case(gen))
     tensors = {k: v.contiguous() for k, v in tensors.items()}
     a.out.parent.mkdir(parents=True, exist_ok=True)
     save_file(tensors, str(a.out))

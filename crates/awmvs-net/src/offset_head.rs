@@ -8,8 +8,6 @@ use burn::module::Module;
 use burn::nn::PaddingConfig3d;
 use burn::nn::conv::{Conv3d, Conv3dConfig};
 use burn::tensor::activation::{relu, sigmoid};
-use burn::tensor::module::conv3d;
-use burn::tensor::ops::ConvOptions;
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
@@ -60,18 +58,6 @@ fn conv3x3x3(c_in: usize, c_out: usize, device: &Device) -> Conv3d {
         .init(device)
 }
 
-/// Runs a 3x3x3 conv on a window of exactly three slices, giving the middle output slice.
-fn middle_slice(conv: &Conv3d, window: Tensor<5>) -> Tensor<4> {
-    let options = ConvOptions::new([1, 1, 1], [0, 1, 1], [1, 1, 1], 1);
-    let out = conv3d(
-        window,
-        conv.weight.val(),
-        conv.bias.as_ref().map(|b| b.val()),
-        options,
-    );
-    out.squeeze_dim(2)
-}
-
 impl OffsetHead {
     pub fn new(device: &Device) -> Self {
         Self {
@@ -85,8 +71,8 @@ impl OffsetHead {
     /// # Shapes
     /// `states [B, 8, D, H, W] → raw [B, D, H, W]`
     pub fn forward(&self, states: Tensor<5>) -> Tensor<4> {
-        let x = relu(self.conv0.forward(states));
-        self.conv1.forward(x).squeeze_dim(1)
+        let x = relu(crate::kernels::conv3d(&self.conv0, states));
+        crate::kernels::conv3d(&self.conv1, x).squeeze_dim(1)
     }
 
     /// First block on one window of `h4` slices `d−1, d, d+1` (zeros outside `[0, D)`).
@@ -94,7 +80,7 @@ impl OffsetHead {
     /// # Shapes
     /// three `[B, 8, H, W]` → `relu(conv0)` at slice d, `[B, 8, H, W]`
     pub fn stream_conv0(&self, prev: Tensor<4>, cur: Tensor<4>, next: Tensor<4>) -> Tensor<4> {
-        relu(middle_slice(
+        relu(crate::kernels::conv3d_middle_slice(
             &self.conv0,
             Tensor::stack(vec![prev, cur, next], 2),
         ))
@@ -105,6 +91,7 @@ impl OffsetHead {
     /// # Shapes
     /// three `[B, 8, H, W]` → raw offset of slice d, `[B, H, W]`
     pub fn stream_conv1(&self, prev: Tensor<4>, cur: Tensor<4>, next: Tensor<4>) -> Tensor<3> {
-        middle_slice(&self.conv1, Tensor::stack(vec![prev, cur, next], 2)).squeeze_dim(1)
+        crate::kernels::conv3d_middle_slice(&self.conv1, Tensor::stack(vec![prev, cur, next], 2))
+            .squeeze_dim(1)
     }
 }

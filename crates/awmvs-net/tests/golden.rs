@@ -885,3 +885,62 @@ fn lstm_gate_kernels_match_pytorch_and_burn_values_and_gradients() {
     check(&g, "lstm.h_next", h);
     check(&g, "lstm.c_next", c);
 }
+
+#[test]
+fn conv3d_through_the_conv2d_kernel_matches_pytorch_and_burn_values_and_gradients() {
+    let g = Golden::open("kernels.safetensors");
+    let dev = Device::flex().autodiff();
+    let mut conv = burn::nn::conv::Conv3dConfig::new([3, 2], [3, 3, 3])
+        .with_padding(burn::nn::PaddingConfig3d::Explicit(1, 1, 1))
+        .init(&dev);
+    conv.weight = Param::from_tensor(g.tensor("conv3d.weight", &dev));
+    conv.bias = Some(Param::from_tensor(g.tensor("conv3d.bias", &dev)));
+    let dout: Tensor<5> = g.tensor("conv3d.dout", &dev);
+    let run = |ours: bool| {
+        let x: Tensor<5> = g.tensor::<5>("conv3d.x", &dev).require_grad();
+        let out = if ours {
+            awmvs_net::kernels::conv3d(&conv, x.clone())
+        } else {
+            conv.forward(x.clone())
+        };
+        let grads = (out.clone() * dout.clone()).sum().backward();
+        (
+            out.inner(),
+            x.grad(&grads).expect("dx"),
+            conv.weight.grad(&grads).expect("dweight"),
+            conv.bias.as_ref().unwrap().grad(&grads).expect("dbias"),
+        )
+    };
+    let (out, dx, dw, db) = run(true);
+    check(&g, "conv3d.out", out.clone());
+    check(&g, "conv3d.dx", dx.clone());
+    check(&g, "conv3d.dweight", dw.clone());
+    check(&g, "conv3d.dbias", db.clone());
+    let (bo, bdx, bdw, bdb) = run(false);
+    for (what, a, b) in [
+        ("out", to_vec(out).1, to_vec(bo).1),
+        ("dx", to_vec(dx).1, to_vec(bdx).1),
+        ("dweight", to_vec(dw).1, to_vec(bdw).1),
+        ("dbias", to_vec(db).1, to_vec(bdb).1),
+    ] {
+        let e = max_rel_err(&format!("conv3d {what} vs burn"), &a, &b);
+        assert!(e <= TOL, "conv3d {what}: ours vs burn {e:.3e}");
+    }
+    // The streaming form: the middle output slice of a window of three slices (depth 1..4 of
+    // x, so the window needs no depth padding) is output slice 2.
+    let flex = Device::flex();
+    let mut conv_f = burn::nn::conv::Conv3dConfig::new([3, 2], [3, 3, 3])
+        .with_padding(burn::nn::PaddingConfig3d::Explicit(1, 1, 1))
+        .init(&flex);
+    conv_f.weight = Param::from_tensor(g.tensor("conv3d.weight", &flex));
+    conv_f.bias = Some(Param::from_tensor(g.tensor("conv3d.bias", &flex)));
+    let x: Tensor<5> = g.tensor("conv3d.x", &flex);
+    let mid = awmvs_net::kernels::conv3d_middle_slice(&conv_f, x.narrow(2, 1, 3));
+    let (_, want) = g.get("conv3d.out");
+    let [n, c, d, h, w] = [2, 2, 5, 7, 9];
+    let want_mid: Vec<f64> = (0..n * c)
+        .flat_map(|nc| want[(nc * d + 2) * h * w..(nc * d + 3) * h * w].to_vec())
+        .collect();
+    let e = max_rel_err("conv3d middle slice", &to_vec(mid).1, &want_mid);
+    assert!(e <= TOL, "conv3d middle slice {e:.3e}");
+}

@@ -56,10 +56,10 @@ pub mod grid_sample;
 pub mod lstm_gates;
 
 use burn::backend::Dispatch;
-use burn::module::Param;
-use burn::nn::PaddingConfig2d;
-use burn::nn::conv::Conv2d;
+use burn::nn::conv::{Conv2d, Conv3d};
+use burn::nn::{PaddingConfig2d, PaddingConfig3d};
 use burn::tensor::activation::sigmoid;
+use burn::tensor::ops::ConvOptions;
 use burn::tensor::ops::{GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
 use burn::tensor::{DType, Device, Tensor};
 pub use conv2d::Conv2dGeometry;
@@ -93,45 +93,44 @@ fn ours(device: &Device) -> bool {
 /// # Shapes
 /// `x [N, C_in, H, W]` → `[N, C_out, H_out, W_out]`
 pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
-    match conv_geometry(conv, &x) {
-        Some(g) => {
-            let bias = conv.bias.as_ref().map(Param::val);
-            let Some(bias) = bias else {
-                return conv.forward(x);
-            };
-            Tensor::from_dispatch(<Dispatch as AwmvsKernels>::awmvs_conv2d(
-                x.into_dispatch(),
-                conv.weight.val().into_dispatch(),
-                bias.into_dispatch(),
-                g.dilation[0],
-                g.dilation[1],
-                g.padding[0],
-                g.padding[1],
-            ))
+    let padding = match conv.padding.clone() {
+        PaddingConfig2d::Explicit(top, left, bottom, right) if top == bottom && left == right => {
+            Some([top, left])
         }
-        None => conv.forward(x),
+        _ => None,
+    };
+    let plain = conv.stride == [1, 1] && conv.groups == 1;
+    if let (Some(padding), Some(bias), true) = (padding, conv.bias.as_ref(), plain)
+        && let Some(out) = conv2d_tensors(
+            x.clone(),
+            conv.weight.val(),
+            bias.val(),
+            conv.dilation,
+            padding,
+        )
+    {
+        return out;
     }
+    conv.forward(x)
 }
 
-/// The geometry of `conv` on `x` when our kernel handles it.
-fn conv_geometry(conv: &Conv2d, x: &Tensor<4>) -> Option<Conv2dGeometry> {
-    if !ours(&x.device()) || x.dtype() != DType::F32 || conv.bias.is_none() {
-        return None;
-    }
-    if conv.stride != [1, 1] || conv.groups != 1 {
-        return None;
-    }
-    let PaddingConfig2d::Explicit(top, left, bottom, right) = conv.padding.clone() else {
-        return None;
-    };
-    if top != bottom || left != right {
+/// A stride-1, ungrouped conv2d with bias and symmetric zero padding through our kernel, when
+/// it applies (flex, f32, a supported geometry); `None` otherwise (the caller runs burn's op).
+///
+/// # Shapes
+/// `x [N, C_in, H, W]`, `weight [C_out, C_in, kh, kw]`, `bias [C_out]` → `[N, C_out, H_out, W_out]`
+pub fn conv2d_tensors(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    bias: Tensor<1>,
+    dilation: [usize; 2],
+    padding: [usize; 2],
+) -> Option<Tensor<4>> {
+    if !ours(&x.device()) || x.dtype() != DType::F32 || weight.dtype() != DType::F32 {
         return None;
     }
     let [batch, c_in, height, width] = x.dims();
-    let [c_out, c_in_w, kh, kw] = conv.weight.dims();
-    if c_in_w != c_in {
-        return None;
-    }
+    let [c_out, c_in_w, kh, kw] = weight.dims();
     let g = Conv2dGeometry {
         batch,
         c_in,
@@ -140,10 +139,107 @@ fn conv_geometry(conv: &Conv2d, x: &Tensor<4>) -> Option<Conv2dGeometry> {
         width,
         kh,
         kw,
-        dilation: conv.dilation,
-        padding: [top, left],
+        dilation,
+        padding,
     };
-    g.supported().then_some(g)
+    if c_in_w != c_in || bias.dims()[0] != c_out || !g.supported() {
+        return None;
+    }
+    Some(Tensor::from_dispatch(
+        <Dispatch as AwmvsKernels>::awmvs_conv2d(
+            x.into_dispatch(),
+            weight.into_dispatch(),
+            bias.into_dispatch(),
+            dilation[0],
+            dilation[1],
+            padding[0],
+            padding[1],
+        ),
+    ))
+}
+
+/// The weights of a stride-1, undilated, ungrouped `kd`x`kh`x`kw` conv3d with bias as a conv2d
+/// over `C_in·kd` channels (channel `ci·kd + z`: the same memory), and its (h, w) padding; `None`
+/// when the layer is anything else.
+fn conv3d_as_2d(conv: &Conv3d) -> Option<(Tensor<4>, Tensor<1>, [usize; 3])> {
+    let PaddingConfig3d::Explicit(pd, ph, pw) = conv.padding.clone() else {
+        return None;
+    };
+    if conv.stride != [1, 1, 1] || conv.dilation != [1, 1, 1] || conv.groups != 1 {
+        return None;
+    }
+    let bias = conv.bias.as_ref()?.val();
+    let [c_out, c_in, kd, kh, kw] = conv.weight.dims();
+    Some((
+        conv.weight.val().reshape([c_out, c_in * kd, kh, kw]),
+        bias,
+        [pd, ph, pw],
+    ))
+}
+
+/// `conv.forward(x)` for the offset head's 3x3x3 conv (zero padding `(kd−1)/2` in depth): on
+/// flex, the `kd` depth-shifted copies of `x` stacked as channels and one conv2d per depth slice
+/// through our kernel (batch `N·D`); burn's conv3d otherwise.
+///
+/// # Shapes
+/// `x [N, C_in, D, H, W]` → `[N, C_out, D, H, W]`
+pub fn conv3d(conv: &Conv3d, x: Tensor<5>) -> Tensor<5> {
+    let Some((w2, bias, [pd, ph, pw])) = conv3d_as_2d(conv) else {
+        return conv.forward(x);
+    };
+    let [n, c_in, d, h, w] = x.dims();
+    let kd = conv.weight.dims()[2];
+    if !ours(&x.device()) || 2 * pd + 1 != kd {
+        return conv.forward(x);
+    }
+    let device = x.device();
+    let pad = Tensor::<5>::zeros([n, c_in, pd, h, w], &device);
+    let padded = Tensor::cat(vec![pad.clone(), x.clone(), pad], 2);
+    // [N, C, kd, D, H, W] → [N, D, C, kd, H, W] → [N·D, C·kd, H, W]
+    let shifted: Vec<Tensor<5>> = (0..kd).map(|z| padded.clone().narrow(2, z, d)).collect();
+    let stacked = Tensor::stack::<6>(shifted, 2)
+        .permute([0, 3, 1, 2, 4, 5])
+        .reshape([n * d, c_in * kd, h, w]);
+    let c_out = w2.dims()[0];
+    match conv2d_tensors(stacked, w2, bias, [1, 1], [ph, pw]) {
+        Some(out) => out.reshape([n, d, c_out, h, w]).permute([0, 2, 1, 3, 4]),
+        None => conv.forward(x),
+    }
+}
+
+/// The middle output slice of the offset head's 3x3x3 conv on a window of exactly `kd` slices
+/// (no depth padding): on flex one conv2d over the window's `C_in·kd` channels through our
+/// kernel, burn's conv3d otherwise.
+///
+/// # Shapes
+/// `window [N, C_in, kd, H, W]` → `[N, C_out, H, W]`
+pub fn conv3d_middle_slice(conv: &Conv3d, window: Tensor<5>) -> Tensor<4> {
+    let [n, c_in, kd, h, w] = window.dims();
+    if let Some((w2, bias, [_, ph, pw])) = conv3d_as_2d(conv)
+        && kd == conv.weight.dims()[2]
+        && ours(&window.device())
+        && let Some(out) = conv2d_tensors(
+            window.clone().reshape([n, c_in * kd, h, w]),
+            w2,
+            bias,
+            [1, 1],
+            [ph, pw],
+        )
+    {
+        return out;
+    }
+    let (ph, pw) = match conv.padding.clone() {
+        PaddingConfig3d::Explicit(_, ph, pw) => (ph, pw),
+        _ => (1, 1),
+    };
+    let options = ConvOptions::new([1, 1, 1], [0, ph, pw], [1, 1, 1], 1);
+    burn::tensor::module::conv3d(
+        window,
+        conv.weight.val(),
+        conv.bias.as_ref().map(|b| b.val()),
+        options,
+    )
+    .squeeze_dim(2)
 }
 
 /// `grid_sample_2d` with bilinear taps, zeros outside and `align_corners = true`, through our
