@@ -23,6 +23,10 @@ align_corners=True.
 slices: `x` [2,3,5,7,9], `weight` [2,3,3,3,3], `bias` [2], `dout` [2,2,5,7,9] -> `out`, `dx`,
 `dweight`, `dbias`.
 
+`gn.*` and `gn_relu.*`: GroupNorm (2 groups of 4 channels, eps 1e-5, affine), without and with
+a ReLU after it: `x` [2,8,5,7], `gamma`, `beta` [8], `dout` [2,8,5,7] -> `out`, `dx`, `dgamma`,
+`dbeta`.
+
 `lstm.*`: the ConvLSTM gate arithmetic: `gates` [2,12,5,7] (i, f, o, g blocks of 3 channels),
 `c` [2,3,5,7], `dh`, `dc` [2,3,5,7] -> `h_next`, `c_next`, `dgates`, `dc_prev` for the loss
 `sum(h_next * dh + c_next * dc)`, with `c_next = sigmoid(f) c + sigmoid(i) tanh(g)` and
@@ -113,6 +117,30 @@ def conv3d_case(gen):
     }
 
 
+def gn_case(name, relu, gen):
+    x = torch.randn(2, 8, 5, 7, generator=gen)
+    gamma = torch.randn(8, generator=gen)
+    beta = torch.randn(8, generator=gen)
+    dout = torch.randn(2, 8, 5, 7, generator=gen)
+    x64 = x.double().requires_grad_()
+    g64 = gamma.double().requires_grad_()
+    b64 = beta.double().requires_grad_()
+    out = F.group_norm(x64, 2, g64, b64, eps=1e-5)
+    if relu:
+        out = torch.relu(out)
+    (out * dout.double()).sum().backward()
+    return {
+        f"{name}.x": x,
+        f"{name}.gamma": gamma,
+        f"{name}.beta": beta,
+        f"{name}.dout": dout,
+        f"{name}.out": out.detach(),
+        f"{name}.dx": x64.grad,
+        f"{name}.dgamma": g64.grad,
+        f"{name}.dbeta": b64.grad,
+    }
+
+
 def lstm_case(gen):
     gates = torch.randn(2, 12, 5, 7, generator=gen) * 2.0
     c = torch.randn(2, 3, 5, 7, generator=gen)
@@ -153,6 +181,8 @@ def main():
     tensors.update(grid_case(gen))
     tensors.update(lstm_case(gen))
     tensors.update(conv3d_case(gen))
+    tensors.update(gn_case("gn", False, gen))
+    tensors.update(gn_case("gn_relu", True, gen))
     tensors = {k: v.contiguous() for k, v in tensors.items()}
     a.out.parent.mkdir(parents=True, exist_ok=True)
     save_file(tensors, str(a.out))

@@ -29,10 +29,11 @@ impl ResBlockGn {
     /// # Shapes
     /// `[N, C, H, W] → [N, C, H, W]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let s = self.stem2.forward(crate::kernels::conv2d(
-            &self.stem1,
-            self.stem0.forward(x.clone()),
-        ));
+        let s = crate::kernels::group_norm(
+            &self.stem2,
+            crate::kernels::conv2d(&self.stem1, self.stem0.forward(x.clone())),
+            false,
+        );
         relu(s + x)
     }
 }

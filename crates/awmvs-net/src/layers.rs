@@ -3,7 +3,7 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::{GroupNorm, GroupNormConfig, PaddingConfig2d};
-use burn::tensor::activation::{relu, sigmoid};
+use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Tensor};
 
 /// GroupNorm with D²HC's group count `max(1, C/8)`, eps 1e-5, affine.
@@ -41,7 +41,7 @@ impl ConvGnRelu {
     /// # Shapes
     /// `[N, C_in, H, W] → [N, C_out, H, W]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        relu(self.gn.forward(crate::kernels::conv2d(&self.conv, x)))
+        crate::kernels::group_norm(&self.gn, crate::kernels::conv2d(&self.conv, x), true)
     }
 }
 
@@ -67,7 +67,7 @@ impl DeconvGnRelu {
     /// # Shapes
     /// `[N, C_in, H, W] → [N, C_out, 2H, 2W]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        relu(self.gn.forward(self.conv.forward(x)))
+        crate::kernels::group_norm(&self.gn, self.conv.forward(x), true)
     }
 }
 

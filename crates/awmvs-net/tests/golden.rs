@@ -944,3 +944,53 @@ fn conv3d_through_the_conv2d_kernel_matches_pytorch_and_burn_values_and_gradient
     let e = max_rel_err("conv3d middle slice", &to_vec(mid).1, &want_mid);
     assert!(e <= TOL, "conv3d middle slice {e:.3e}");
 }
+
+#[test]
+fn group_norm_kernel_matches_pytorch_and_burn_values_and_gradients() {
+    let g = Golden::open("kernels.safetensors");
+    let dev = Device::flex().autodiff();
+    for (name, relu) in [("gn", false), ("gn_relu", true)] {
+        let key = |k: &str| format!("{name}.{k}");
+        let mut gn = burn::nn::GroupNormConfig::new(2, 8)
+            .with_epsilon(1e-5)
+            .init(&dev);
+        gn.gamma = Some(Param::from_tensor(g.tensor(&key("gamma"), &dev)));
+        gn.beta = Some(Param::from_tensor(g.tensor(&key("beta"), &dev)));
+        let dout: Tensor<4> = g.tensor(&key("dout"), &dev);
+        let run = |ours: bool| {
+            let x: Tensor<4> = g.tensor::<4>(&key("x"), &dev).require_grad();
+            let out = if ours {
+                awmvs_net::kernels::group_norm(&gn, x.clone(), relu)
+            } else {
+                let y = gn.forward(x.clone());
+                if relu {
+                    burn::tensor::activation::relu(y)
+                } else {
+                    y
+                }
+            };
+            let grads = (out.clone() * dout.clone()).sum().backward();
+            (
+                out.inner(),
+                x.grad(&grads).expect("dx"),
+                gn.gamma.as_ref().unwrap().grad(&grads).expect("dgamma"),
+                gn.beta.as_ref().unwrap().grad(&grads).expect("dbeta"),
+            )
+        };
+        let (out, dx, dgm, dbt) = run(true);
+        check(&g, &key("out"), out.clone());
+        check(&g, &key("dx"), dx.clone());
+        check(&g, &key("dgamma"), dgm.clone());
+        check(&g, &key("dbeta"), dbt.clone());
+        let (bo, bdx, bdg, bdb) = run(false);
+        for (what, a, b) in [
+            ("out", to_vec(out).1, to_vec(bo).1),
+            ("dx", to_vec(dx).1, to_vec(bdx).1),
+            ("dgamma", to_vec(dgm).1, to_vec(bdg).1),
+            ("dbeta", to_vec(dbt).1, to_vec(bdb).1),
+        ] {
+            let e = max_rel_err(&format!("{name} {what} vs burn"), &a, &b);
+            assert!(e <= TOL, "{name} {what}: ours vs burn {e:.3e}");
+        }
+    }
+}

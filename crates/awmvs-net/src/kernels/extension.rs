@@ -5,6 +5,7 @@
 
 use super::conv2d::{self as conv, Conv2dGeometry};
 use super::grid_sample::{self as gs, GridSampleGeometry};
+use super::group_norm::{self as gn, GroupNormGeometry};
 use super::lstm_gates::{self as lstm, GateGeometry};
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
@@ -48,6 +49,19 @@ pub trait AwmvsKernels: Backend {
     /// # Shapes
     /// `gates [N, 4C, H, W]`, `c_next [N, C, H, W]` → `[N, C, H, W]`
     fn awmvs_lstm_hidden(gates: FloatTensor<Self>, c_next: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    /// Affine GroupNorm of `groups` groups, with a ReLU after it when `relu`.
+    ///
+    /// # Shapes
+    /// `x [N, C, H, W]`, `gamma, beta [C]` → `[N, C, H, W]`
+    fn awmvs_group_norm(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        groups: usize,
+        epsilon: f64,
+        relu: bool,
+    ) -> FloatTensor<Self>;
 }
 
 /// The f32 values of a flex tensor in row-major order (copied only when not contiguous).
@@ -147,6 +161,30 @@ fn lstm_hidden(gates: &FlexTensor, c_next: &FlexTensor) -> FlexTensor {
     )
 }
 
+fn gn_geometry(x: &FlexTensor, groups: usize, epsilon: f64, relu: bool) -> GroupNormGeometry {
+    let s = dims(x);
+    GroupNormGeometry {
+        batch: s[0],
+        channels: s[1],
+        pixels: s[2..].iter().product(),
+        groups,
+        epsilon,
+        relu,
+    }
+}
+
+fn gn_forward(
+    x: &FlexTensor,
+    gamma: &FlexTensor,
+    beta: &FlexTensor,
+    g: &GroupNormGeometry,
+) -> FlexTensor {
+    tensor(
+        gn::forward(g, &values(x), &values(gamma), &values(beta)),
+        dims(x),
+    )
+}
+
 impl AwmvsKernels for Flex {
     fn awmvs_conv2d(
         x: FlexTensor,
@@ -171,6 +209,56 @@ impl AwmvsKernels for Flex {
 
     fn awmvs_lstm_hidden(gates: FlexTensor, c_next: FlexTensor) -> FlexTensor {
         lstm_hidden(&gates, &c_next)
+    }
+
+    fn awmvs_group_norm(
+        x: FlexTensor,
+        gamma: FlexTensor,
+        beta: FlexTensor,
+        groups: usize,
+        epsilon: f64,
+        relu: bool,
+    ) -> FlexTensor {
+        gn_forward(&x, &gamma, &beta, &gn_geometry(&x, groups, epsilon, relu))
+    }
+}
+
+/// The backward step of [`AwmvsKernels::awmvs_group_norm`]: input, gamma and beta gradients.
+#[derive(Debug)]
+struct GroupNormBackward;
+
+impl Backward<Flex, 3> for GroupNormBackward {
+    /// Checkpointed x, gamma and beta, and the geometry.
+    type State = (NodeId, NodeId, NodeId, GroupNormGeometry);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x, node_gamma, node_beta] = ops.parents;
+        let dy = grads.consume::<Flex>(&ops.node);
+        let (x_id, gamma_id, beta_id, g) = ops.state;
+        let x: FlexTensor = checkpointer.retrieve_node_output(x_id);
+        let gamma: FlexTensor = checkpointer.retrieve_node_output(gamma_id);
+        let beta: FlexTensor = checkpointer.retrieve_node_output(beta_id);
+        let (dx, dgamma, dbeta) = gn::backward(
+            &g,
+            &values(&x),
+            &values(&gamma),
+            &values(&beta),
+            &values(&dy),
+        );
+        if let Some(node) = node_x {
+            grads.register::<Flex>(node.id, tensor(dx, dims(&x)));
+        }
+        if let Some(node) = node_gamma {
+            grads.register::<Flex>(node.id, tensor(dgamma, vec![g.channels]));
+        }
+        if let Some(node) = node_beta {
+            grads.register::<Flex>(node.id, tensor(dbeta, vec![g.channels]));
+        }
     }
 }
 
@@ -366,5 +454,35 @@ impl<C: CheckpointStrategy> AwmvsKernels for Autodiff<Flex, C> {
 
     fn awmvs_lstm_hidden(gates: FloatTensor<Self>, c_next: FloatTensor<Self>) -> FloatTensor<Self> {
         lstm_tracked::<C>(gates, c_next, true)
+    }
+
+    fn awmvs_group_norm(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        groups: usize,
+        epsilon: f64,
+        relu: bool,
+    ) -> FloatTensor<Self> {
+        let g = gn_geometry(x.primitive(), groups, epsilon, relu);
+        match GroupNormBackward
+            .prepare::<C>([x.node(), gamma.node(), beta.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let x_id = prep.checkpoint(&x);
+                let gamma_id = prep.checkpoint(&gamma);
+                let beta_id = prep.checkpoint(&beta);
+                let out = gn_forward(x.primitive(), gamma.primitive(), beta.primitive(), &g);
+                prep.finish((x_id, gamma_id, beta_id, g), out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(gn_forward(
+                x.primitive(),
+                gamma.primitive(),
+                beta.primitive(),
+                &g,
+            )),
+        }
     }
 }

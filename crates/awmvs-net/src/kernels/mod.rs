@@ -53,11 +53,12 @@ macro_rules! simd_fn {
 pub mod conv2d;
 mod extension;
 pub mod grid_sample;
+pub mod group_norm;
 pub mod lstm_gates;
 
 use burn::backend::Dispatch;
 use burn::nn::conv::{Conv2d, Conv3d};
-use burn::nn::{PaddingConfig2d, PaddingConfig3d};
+use burn::nn::{GroupNorm, PaddingConfig2d, PaddingConfig3d};
 use burn::tensor::activation::sigmoid;
 use burn::tensor::ops::ConvOptions;
 use burn::tensor::ops::{GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
@@ -299,4 +300,42 @@ pub fn lstm_update(gates: Tensor<4>, c: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
     let c_next = sigmoid(f) * c + sigmoid(i) * crate::layers::tanh(g);
     let h_next = sigmoid(o) * crate::layers::tanh(c_next.clone());
     (h_next, c_next)
+}
+
+/// `gn.forward(x)`, then a ReLU when `relu`, through our fused kernel on flex (f32, affine, 4-D
+/// input), burn's ops otherwise.
+///
+/// # Shapes
+/// `x [N, C, H, W]` → `[N, C, H, W]`
+pub fn group_norm(gn: &GroupNorm, x: Tensor<4>, relu: bool) -> Tensor<4> {
+    let [n, c, h, w] = x.dims();
+    let geometry = group_norm::GroupNormGeometry {
+        batch: n,
+        channels: c,
+        pixels: h * w,
+        groups: gn.num_groups,
+        epsilon: gn.epsilon,
+        relu,
+    };
+    if let (Some(gamma), Some(beta), true) = (gn.gamma.as_ref(), gn.beta.as_ref(), gn.affine)
+        && ours(&x.device())
+        && x.dtype() == DType::F32
+        && c == gn.num_channels
+        && geometry.supported()
+    {
+        return Tensor::from_dispatch(<Dispatch as AwmvsKernels>::awmvs_group_norm(
+            x.into_dispatch(),
+            gamma.val().into_dispatch(),
+            beta.val().into_dispatch(),
+            gn.num_groups,
+            gn.epsilon,
+            relu,
+        ));
+    }
+    let y = gn.forward(x);
+    if relu {
+        burn::tensor::activation::relu(y)
+    } else {
+        y
+    }
 }
