@@ -51,18 +51,55 @@ impl GroupNormGeometry {
     }
 }
 
-/// Mean and `1/sqrt(var + eps)` of one group's values.
+simd_fn! {
+    /// `Σ (v − shift)` and `Σ (v − shift)²`: eight f32 lanes over blocks of 256 values, the
+    /// blocks added up in f64 (vectorised, and accurate for any group size).
+    fn shifted_sums(values: &[f32], shift: f32) -> (f64, f64) {
+        let (mut s1, mut s2) = (0.0f64, 0.0f64);
+        for block in values.chunks(256) {
+            let (mut a, mut b) = ([0.0f32; 8], [0.0f32; 8]);
+            let mut lanes = block.chunks_exact(8);
+            for c in &mut lanes {
+                for l in 0..8 {
+                    let d = c[l] - shift;
+                    a[l] += d;
+                    b[l] += d * d;
+                }
+            }
+            for &v in lanes.remainder() {
+                let d = v - shift;
+                a[0] += d;
+                b[0] += d * d;
+            }
+            s1 += a.iter().map(|&x| x as f64).sum::<f64>();
+            s2 += b.iter().map(|&x| x as f64).sum::<f64>();
+        }
+        (s1, s2)
+    }
+}
+
+simd_fn! {
+    /// `out = [relu](v · scale + shift)`.
+    fn affine(out: &mut [f32], values: &[f32], scale: f32, shift: f32, relu: bool) {
+        if relu {
+            for (o, &v) in out.iter_mut().zip(values) {
+                *o = (v * scale + shift).max(0.0);
+            }
+        } else {
+            for (o, &v) in out.iter_mut().zip(values) {
+                *o = v * scale + shift;
+            }
+        }
+    }
+}
+
+/// Mean and `1/sqrt(var + eps)` of one group's values (population variance; two passes, the
+/// second about the mean).
 fn stats(values: &[f32], epsilon: f64) -> (f64, f64) {
     let n = values.len() as f64;
-    let mean = values.iter().map(|&v| v as f64).sum::<f64>() / n;
-    let var = values
-        .iter()
-        .map(|&v| {
-            let d = v as f64 - mean;
-            d * d
-        })
-        .sum::<f64>()
-        / n;
+    let mean = shifted_sums(values, 0.0).0 / n;
+    let (d1, d2) = shifted_sums(values, mean as f32);
+    let var = (d2 / n - (d1 / n) * (d1 / n)).max(0.0);
     (mean, 1.0 / (var + epsilon).sqrt())
 }
 
@@ -85,10 +122,7 @@ pub fn forward(g: &GroupNormGeometry, x: &[f32], gamma: &[f32], beta: &[f32]) ->
             for (k, (yc, xc)) in yg.chunks_mut(g.pixels).zip(xg.chunks(g.pixels)).enumerate() {
                 let scale = gamma[c0 + k] * rstd;
                 let shift = beta[c0 + k] - mean * scale;
-                for (o, &v) in yc.iter_mut().zip(xc) {
-                    let t = v * scale + shift;
-                    *o = if g.relu { t.max(0.0) } else { t };
-                }
+                affine(yc, xc, scale, shift, g.relu);
             }
         });
     y
