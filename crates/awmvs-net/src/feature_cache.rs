@@ -61,9 +61,13 @@ impl FeatureCache {
         compute: impl FnOnce(Tensor<4>) -> Tensor<4>,
     ) -> Tensor<4> {
         let key = Self::key(&image);
-        if let Some(pos) = self.entries.iter().position(|(k, _, _)| *k == key) {
+        if let Some(entry) = self
+            .entries
+            .iter()
+            .position(|(k, _, _)| *k == key)
+            .and_then(|pos| self.entries.remove(pos))
+        {
             self.hits += 1;
-            let entry = self.entries.remove(pos).expect("position is in range");
             let features = entry.1.clone();
             self.entries.push_back(entry);
             return features;

@@ -26,6 +26,12 @@ use std::cell::RefCell;
 const TILE_PX: usize = 1024;
 /// Output pixels per tile of the weight gradient (its GEMM's inner dimension).
 const TILE_PX_WGRAD: usize = 2048;
+/// Tiles per image at least (where it has the rows), so that small images still keep several
+/// threads busy.
+const MIN_TILES: usize = 8;
+/// Weight-gradient tiles computed in parallel before their partial sums are added, in tile
+/// order (a fixed order: the result does not depend on the thread count or on scheduling).
+const WGRAD_GROUP: usize = 16;
 
 /// Geometry of one stride-1, ungrouped 2-D convolution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -115,16 +121,15 @@ struct Tile {
     y1: usize,
 }
 
-/// Tiles of whole output rows, about `target_px` pixels each, over every batch item; at least
-/// two per thread where the image has the rows for it.
+/// Tiles of whole output rows, about `target_px` pixels each and at least [`MIN_TILES`] per
+/// image where it has the rows, over every batch item. The tiling depends on the geometry only,
+/// never on the thread count, so every sum is taken in the same order on any machine (training
+/// is bit-for-bit reproducible).
 fn tiles(g: &Conv2dGeometry, target_px: usize) -> Vec<Tile> {
     let (h_out, w_out) = g.out_hw();
-    let threads = rayon::current_num_threads().max(1);
-    let mut rows = (target_px / w_out.max(1)).clamp(1, h_out.max(1));
-    let wanted = 2 * threads;
-    while rows > 1 && g.batch * h_out.div_ceil(rows) < wanted {
-        rows = rows.div_ceil(2);
-    }
+    let rows = (target_px / w_out.max(1))
+        .min(h_out.div_ceil(MIN_TILES))
+        .clamp(1, h_out.max(1));
     let mut out = Vec::with_capacity(g.batch * h_out.div_ceil(rows));
     for n in 0..g.batch {
         let mut y0 = 0;
@@ -351,14 +356,21 @@ pub fn weight_grad(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
         });
         acc
     };
-    let zeros = || vec![0.0f32; g.c_out * k];
-    tiles(g, TILE_PX_WGRAD)
-        .into_par_iter()
-        .fold(zeros, partial)
-        .reduce(zeros, |mut a, b| {
-            a.iter_mut().zip(&b).for_each(|(a, b)| *a += b);
-            a
-        })
+    // Partial products per tile, added in tile order, a group of tiles at a time: the same
+    // sums in the same order whatever the thread count (rayon's fold/reduce would group them
+    // by work stealing).
+    let all = tiles(g, TILE_PX_WGRAD);
+    let mut total = vec![0.0f32; g.c_out * k];
+    for group in all.chunks(WGRAD_GROUP) {
+        let partials: Vec<Vec<f32>> = group
+            .par_iter()
+            .map(|&t| partial(vec![0.0f32; g.c_out * k], t))
+            .collect();
+        for p in partials {
+            total.iter_mut().zip(&p).for_each(|(a, b)| *a += b);
+        }
+    }
+    total
 }
 
 /// The gradient with respect to the bias: `dy` summed over batch and pixels.
@@ -542,6 +554,41 @@ mod tests {
                 })
                 .collect();
             close(&bias_grad(&g, &dy), &db, &format!("case {i} db"));
+        }
+    }
+
+    #[test]
+    fn results_are_bit_identical_at_any_thread_count() {
+        let g = Conv2dGeometry {
+            batch: 3,
+            c_in: 5,
+            c_out: 6,
+            height: 41,
+            width: 37,
+            kh: 3,
+            kw: 3,
+            dilation: [2, 2],
+            padding: [2, 2],
+        };
+        let x = values(3 * 5 * 41 * 37, 7);
+        let w = values(6 * g.k(), 8);
+        let dy = values(3 * 6 * 41 * 37, 9);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                (
+                    forward(&g, &x, &w, None),
+                    input_grad(&g, &w, &dy),
+                    weight_grad(&g, &x, &dy),
+                )
+            })
+        };
+        let one = run(1);
+        for threads in [2, 3, 5] {
+            assert!(run(threads) == one, "{threads} threads differ from 1");
         }
     }
 
