@@ -1,6 +1,6 @@
 //! [`PipelineConfig`]: predict and fuse in one config, saved as `OUT/predict.toml`.
 
-use crate::{PipelineError, Weights};
+use crate::{AdaptConfig, PipelineError, Weights};
 use awmvs_fusion::FusionConfig;
 use awmvs_net::NetConfig;
 use awmvs_net::predict::{DepthMethod, PredictConfig};
@@ -17,6 +17,10 @@ pub struct PipelineConfig {
     /// The weights used (see [`Weights`]); left out of a config file, the built-in ones.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub weights: Option<Weights>,
+    /// Self-supervised adaptation to the scene before predicting it (`awmvs adapt`,
+    /// `awmvs reconstruct --adapt`); absent when none was asked for.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub adapt: Option<AdaptConfig>,
 }
 
 impl PipelineConfig {

@@ -9,6 +9,8 @@ pub enum PipelineError {
     #[error(transparent)]
     Fusion(#[from] awmvs_fusion::FusionError),
     #[error(transparent)]
+    Train(#[from] awmvs_net::train::TrainError),
+    #[error(transparent)]
     Io(#[from] awmvs_io::IoError),
     /// Weights that could not be loaded (names the file and why).
     #[error("loading the weights {weights}: {source}")]

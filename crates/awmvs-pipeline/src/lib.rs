@@ -5,14 +5,18 @@
 //! - [`PipelineConfig`]: one config for predict and fuse (`OUT/predict.toml`).
 //! - [`predict_scene`]: a depth and confidence map per view of a scene into a prediction
 //!   folder, resuming an interrupted run; progress through a callback.
+//! - [`adapt_scene`]: self-supervised fine-tuning of the network on one scene (pseudo-labels
+//!   from a consistency-checked prediction), before predicting it.
 //! - [`fuse_folder`]: filters and fuses a prediction folder into `points.ply`.
 
+pub mod adapt;
 pub mod config;
 pub mod error;
 pub mod fuse;
 pub mod predict;
 pub mod weights;
 
+pub use adapt::{AdaptConfig, AdaptEvent, AdaptResult, AdaptRun, adapt_scene};
 pub use config::PipelineConfig;
 pub use error::PipelineError;
 pub use fuse::fuse_folder;

@@ -1,6 +1,7 @@
 //! One module per subcommand; each parses its flags and calls library functions.
 
 pub mod ablate;
+pub mod adapt;
 pub mod bench;
 pub mod demo;
 pub mod eval;

@@ -19,6 +19,12 @@ pub struct Args {
     /// Photometric filter of the fusion: keep pixels with confidence >= this (default 0.25).
     #[arg(long)]
     pub conf_threshold: Option<f32>,
+    /// First fine-tune the network on the scene itself (`awmvs adapt`, into OUT/adapt; the
+    /// config's `[adapt]` table and the flags below set it up), then predict with the result.
+    #[arg(long)]
+    pub adapt: bool,
+    #[command(flatten)]
+    pub adapt_args: super::adapt::AdaptArgs,
 }
 
 /// [`awmvs_pipeline::fuse_folder`] with a progress bar.
@@ -42,6 +48,15 @@ pub fn run(args: Args) -> Result<()> {
         .context("fusion config (after the command-line flags)")?;
     let p = &args.predict;
     let scene = super::info::load(&p.scene, &p.layout)?;
+    if args.adapt {
+        let adapt = args.adapt_args.effective(&file)?;
+        let run_dir = p.out.join("adapt");
+        let Some(weights) = super::adapt::adapt_scene(&scene, &file, &adapt, &run_dir, p)? else {
+            return Ok(());
+        };
+        file.adapt = Some(adapt);
+        file.weights = Some(awmvs_pipeline::Weights::File(weights));
+    }
     super::predict::predict_scene(&scene, &file, &p.out, &p.run_options())?;
     let result = fuse_folder(&p.out, &file.fusion)?;
     print!("{}", result.summary());

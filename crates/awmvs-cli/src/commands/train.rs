@@ -234,6 +234,79 @@ pub(crate) fn load_all(source: &Arc<dyn SceneSource>) -> Result<()> {
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
+/// The flag a training loop polls: the first Ctrl-C raises it (finish the current step, save,
+/// exit 0), the second quits at once (the last checkpoint stays as it was), for a step that
+/// takes too long to wait for. Installs the handler on first use.
+pub(crate) fn stop_flag() -> Result<&'static AtomicBool> {
+    static INSTALLED: std::sync::OnceLock<()> = std::sync::OnceLock::new();
+    if INSTALLED.get().is_none() {
+        ctrlc::set_handler(|| {
+            if STOP.swap(true, Ordering::SeqCst) {
+                eprintln!(
+                    "\ninterrupted again: exiting without saving (the last checkpoint is intact)"
+                );
+                std::process::exit(130);
+            }
+            eprintln!(
+                "\nCtrl-C: saving a checkpoint after this step (Ctrl-C again to quit without saving)"
+            );
+        })
+        .context("installing the Ctrl-C handler")?;
+        let _ = INSTALLED.set(());
+    }
+    Ok(&STOP)
+}
+
+/// Shows a training loop's events on `pb` (positions counted from step `start`) and in the
+/// log; `last_val` keeps the latest validation for the bar's message.
+pub(crate) fn observe(
+    pb: &indicatif::ProgressBar,
+    start: u64,
+    last_val: &mut Option<(u64, f64, f64)>,
+    e: Event<'_>,
+) {
+    match e {
+        Event::Step(r) => {
+            pb.set_position(r.step - start);
+            let val = last_val.map_or(String::new(), |(_, mae, w1)| {
+                format!(" | val err {mae:.2} iv, {:.0}% ≤1", 100.0 * w1)
+            });
+            pb.set_message(format!(
+                "epoch {} | loss {:.3} | err {:.2} iv | {:.1} samples/s{val}",
+                r.epoch,
+                r.loss,
+                r.mae_intervals,
+                r.samples_per_s.unwrap_or(0.0)
+            ));
+        }
+        Event::Validation(r) => {
+            *last_val = Some((r.step, r.mae_intervals, r.within_1));
+            pb.suspend(|| {
+                tracing::info!(
+                    "step {}: validation loss {:.4}, depth error {:.4} ({:.3} intervals), within 1 / 3 intervals {:.1}% / {:.1}%",
+                    r.step,
+                    r.loss,
+                    r.mae,
+                    r.mae_intervals,
+                    100.0 * r.within_1,
+                    100.0 * r.within_3
+                )
+            });
+        }
+        Event::Epoch(r) => pb.suspend(|| {
+            tracing::info!(
+                "epoch {} done at step {}: mean loss {:.4}, depth error {:.3} intervals, {:.1} samples/s",
+                r.epoch,
+                r.step,
+                r.loss,
+                r.mae_intervals,
+                r.samples_per_s.unwrap_or(0.0)
+            )
+        }),
+        Event::Checkpoint(p) => pb.suspend(|| tracing::info!("checkpoint {}", p.display())),
+    }
+}
+
 pub fn run(args: Args) -> Result<()> {
     let (mut cfg, run_dir) = match &args.resume {
         Some(run) => {
@@ -287,66 +360,11 @@ pub fn run(args: Args) -> Result<()> {
             "the run is already at step {start}: nothing to do (raise --steps or --epochs)"
         );
     }
-    // First Ctrl-C: finish the current step, save, exit 0. Second: quit at once (the last
-    // checkpoint stays as it was), for a step that takes too long to wait for.
-    ctrlc::set_handler(|| {
-        if STOP.swap(true, Ordering::SeqCst) {
-            eprintln!(
-                "\ninterrupted again: exiting without saving (the last checkpoint is intact)"
-            );
-            std::process::exit(130);
-        }
-        eprintln!(
-            "\nCtrl-C: saving a checkpoint after this step (Ctrl-C again to quit without saving)"
-        );
-    })
-    .context("installing the Ctrl-C handler")?;
-
+    let stop = stop_flag()?;
     let pb = progress::bar(until.saturating_sub(start), "train");
-    let mut last_val: Option<(u64, f64, f64)> = None;
-    let mut observer = |e: Event<'_>| {
-        match e {
-        Event::Step(r) => {
-            pb.set_position(r.step - start);
-            let val = last_val.map_or(String::new(), |(_, mae, w1)| {
-                format!(" | val err {mae:.2} iv, {:.0}% ≤1", 100.0 * w1)
-            });
-            pb.set_message(format!(
-                "epoch {} | loss {:.3} | err {:.2} iv | {:.1} samples/s{val}",
-                r.epoch,
-                r.loss,
-                r.mae_intervals,
-                r.samples_per_s.unwrap_or(0.0)
-            ));
-        }
-        Event::Validation(r) => {
-            last_val = Some((r.step, r.mae_intervals, r.within_1));
-            pb.suspend(|| {
-                tracing::info!(
-                    "step {}: validation loss {:.4}, depth error {:.4} ({:.3} intervals), within 1 / 3 intervals {:.1}% / {:.1}%",
-                    r.step,
-                    r.loss,
-                    r.mae,
-                    r.mae_intervals,
-                    100.0 * r.within_1,
-                    100.0 * r.within_3
-                )
-            });
-        }
-        Event::Epoch(r) => pb.suspend(|| {
-            tracing::info!(
-                "epoch {} done at step {}: mean loss {:.4}, depth error {:.3} intervals, {:.1} samples/s",
-                r.epoch,
-                r.step,
-                r.loss,
-                r.mae_intervals,
-                r.samples_per_s.unwrap_or(0.0)
-            )
-        }),
-        Event::Checkpoint(p) => pb.suspend(|| tracing::info!("checkpoint {}", p.display())),
-    }
-    };
-    let outcome = trainer.run(until, &STOP, &mut observer);
+    let mut last_val = None;
+    let mut observer = |e: Event<'_>| observe(&pb, start, &mut last_val, e);
+    let outcome = trainer.run(until, stop, &mut observer);
     pb.finish_and_clear();
     let outcome = outcome?;
     let val = trainer

@@ -268,6 +268,7 @@ fn evaluate_run(
         net: run.train.net.clone(),
         fusion: eval.fusion.clone(),
         weights: Some(Weights::File(checkpoint.join(MODEL_FILE))),
+        adapt: None,
     };
     let mut results = Vec::new();
     for s in scenes {
