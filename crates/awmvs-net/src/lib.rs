@@ -23,6 +23,7 @@ pub mod layers;
 pub mod loss;
 pub mod model;
 pub mod offset_head;
+pub mod photometric;
 pub mod plane_sweep;
 pub mod predict;
 pub mod streaming;

@@ -142,8 +142,24 @@ impl WarpGeometry {
     /// # Shapes
     /// `depth [N]` → grid `[N, H, W, 2]` in `grid_sample`'s `align_corners = true` units
     pub fn grid(&self, depth: Tensor<1>) -> Tensor<4> {
+        let n = self.a.dims()[0];
+        self.grid_at(depth.reshape([n, 1, 1, 1]))
+    }
+
+    /// The normalised sampling grid of every pair at a depth per reference pixel (a depth
+    /// map instead of a plane): where each pixel's 3-D point lands in the source.
+    ///
+    /// # Shapes
+    /// `depth [N, H, W]` → grid `[N, H, W, 2]`
+    pub fn grid_per_pixel(&self, depth: Tensor<3>) -> Tensor<4> {
         let [n, h, w, _] = self.a.dims();
-        let p = self.a.clone() * depth.reshape([n, 1, 1, 1]) + self.b.clone();
+        self.grid_at(depth.reshape([n, h, w, 1]))
+    }
+
+    /// `depth [N, 1, 1, 1]` or `[N, H, W, 1]` → grid `[N, H, W, 2]`.
+    fn grid_at(&self, depth: Tensor<4>) -> Tensor<4> {
+        let [n, h, w, _] = self.a.dims();
+        let p = self.a.clone() * depth + self.b.clone();
         let z = p.clone().narrow(3, 2, 1);
         let behind = z.clone().lower_equal_elem(MIN_SOURCE_DEPTH);
         // Clamp before dividing so that masked entries stay finite (and so do their gradients).

@@ -1,7 +1,7 @@
 //! [`adapt_scene`]: self-supervised fine-tuning of the network on one scene's own images,
 //! without ground truth (`awmvs adapt`, `awmvs reconstruct --adapt`).
 //!
-//! Supervision by **pseudo-labels**: every view of the scene is predicted once by the label
+//! Supervision by **pseudo-labels** (default): every view of the scene is predicted once by the label
 //! source (the classical plane sweep, or the network with the starting weights); each depth
 //! map is checked against its sources' with fusion's geometric round trip
 //! ([`awmvs_fusion::check_consistency`]), and the pixels that at least
@@ -10,6 +10,10 @@
 //! become the training targets; every other pixel is left out of the loss. The network is then
 //! fine-tuned on the scene with the training loop of `awmvs train` (the paper's adaptive
 //! Wasserstein loss, checkpoints, exact resume, curves).
+//!
+//! Or by the **photometric** loss ([`awmvs_net::photometric`]: each source warped into the
+//! reference through the predicted depth, SSIM + L1, per-pixel minimum over the sources, plus
+//! edge-aware smoothness), alone or added to the pseudo-labels' loss (`supervision`).
 //!
 //! ```text
 //! RUN/adapt.toml              the effective config (a pipeline config with its [adapt])
@@ -29,6 +33,7 @@ use awmvs_io::{IoError, PredictionFolder, Scene, write_atomic, write_pfm};
 use awmvs_net::DeviceKind;
 use awmvs_net::data::ValSplit;
 use awmvs_net::loss::LossKind;
+use awmvs_net::photometric::PhotometricConfig;
 use awmvs_net::predict::DepthMethod;
 use awmvs_net::train::{
     DataConfig, Event, FolderData, OptimConfig, RunOutcome, Schedule, TrainConfig, TrainData,
@@ -127,11 +132,30 @@ impl Default for AdaptTrainConfig {
     }
 }
 
-/// The `[adapt]` table: pseudo-labels and the fine-tuning run.
+/// What supervises the fine-tuning.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Supervision {
+    /// Consistency-checked depths of the label source, with the paper's loss (default).
+    #[default]
+    PseudoLabels,
+    /// The photometric loss alone (SSIM + L1 reprojection, minimum over the sources, plus
+    /// edge-aware smoothness; [`awmvs_net::photometric`]). The label source's depths are not
+    /// used (its pass still provides the resized images and cameras: use the fast plane sweep).
+    Photometric,
+    /// Both losses, summed.
+    Both,
+}
+
+/// The `[adapt]` table: the supervision, pseudo-labels and the fine-tuning run.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AdaptConfig {
+    /// `pseudo_labels` (default), `photometric` or `both`.
+    pub supervision: Supervision,
     pub labels: PseudoLabelConfig,
+    /// Weights of the photometric loss (`photometric` and `both`).
+    pub photometric: PhotometricConfig,
     pub train: AdaptTrainConfig,
 }
 
@@ -152,6 +176,7 @@ impl AdaptConfig {
                 l.min_sources, l.max_sources
             ));
         }
+        self.photometric.validate()?;
         let t = &self.train;
         if t.steps == 0 {
             return bad("train.steps must be at least 1");
@@ -245,11 +270,13 @@ fn copy_atomic(from: &Path, to: &Path) -> Result<(), PipelineError> {
 
 /// Turns the prediction folder `predicted` into the pseudo-labelled MVSNet scene `out`
 /// (images, cameras and pair list of the prediction; depth maps masked to the pixels the
-/// consistency check confirms). Returns the kept share per view id.
+/// consistency check confirms; all 0 unless `use_depths`, for photometric supervision alone).
+/// Returns the kept share per view id.
 pub fn write_pseudo_labels(
     predicted: &Path,
     out: &Path,
     cfg: &PseudoLabelConfig,
+    use_depths: bool,
 ) -> Result<Vec<(usize, f64)>, PipelineError> {
     let loaded = load_views(predicted)?;
     let views = &loaded.views;
@@ -267,7 +294,7 @@ pub fn write_pseudo_labels(
                 depth: &s.depth,
             })
             .collect();
-        let label = if sources.len() < cfg.min_sources {
+        let label = if !use_depths || sources.len() < cfg.min_sources {
             let (w, h) = v.depth.dims();
             masked(&v.depth, &Grid::filled(w, h, false))
         } else {
@@ -335,6 +362,9 @@ fn train_config(
         ..TrainConfig::default()
     };
     cfg.loss.kind = LossKind::AdaptiveWasserstein;
+    if adapt.supervision != Supervision::PseudoLabels {
+        cfg.photometric = Some(adapt.photometric.clone());
+    }
     cfg.sample.views = t.views.min(num_views);
     cfg.sample.crop_width = fit(t.crop_width, image_dims.0);
     cfg.sample.crop_height = fit(t.crop_height, image_dims.1);
@@ -410,9 +440,14 @@ pub fn adapt_scene(
 
     // 2. Pseudo-labels: the confirmed pixels.
     let labels = run_dir.join("labels").join("scene");
-    let kept = write_pseudo_labels(&predicted, &labels, &adapt.labels)?;
+    let kept = write_pseudo_labels(
+        &predicted,
+        &labels,
+        &adapt.labels,
+        adapt.supervision != Supervision::Photometric,
+    )?;
     on_event(AdaptEvent::LabelsDone { kept: &kept });
-    if kept.iter().all(|(_, k)| *k == 0.0) {
+    if adapt.supervision != Supervision::Photometric && kept.iter().all(|(_, k)| *k == 0.0) {
         return Err(scene_error(
             &root,
             "no pixel of any view passed the pseudo-label check: nothing to train on (loosen [adapt.labels] reproj_px/rel_depth)".into(),

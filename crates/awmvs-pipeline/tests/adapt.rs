@@ -75,7 +75,7 @@ fn pseudo_labels_keep_consistent_depths_exactly_and_drop_a_corrupted_block() {
     write_folder(&pred, &scene, &depths);
     let out = dir.path().join("labels");
     let cfg = PseudoLabelConfig::default();
-    let kept = write_pseudo_labels(&pred, &out, &cfg).unwrap();
+    let kept = write_pseudo_labels(&pred, &out, &cfg, true).unwrap();
     assert_eq!(kept.len(), 4);
     let label0 = read_depth_pfm(&out.join("depths/00000000.pfm")).unwrap();
     let mut in_block = 0;
@@ -108,7 +108,7 @@ fn pseudo_labels_keep_consistent_depths_exactly_and_drop_a_corrupted_block() {
         min_sources: 10,
         ..cfg
     };
-    let kept = write_pseudo_labels(&pred, &dir.path().join("strict"), &strict).unwrap();
+    let kept = write_pseudo_labels(&pred, &dir.path().join("strict"), &strict, true).unwrap();
     assert!(kept.iter().all(|(_, k)| *k == 0.0), "{kept:?}");
 }
 
@@ -206,7 +206,10 @@ fn a_few_adaptation_steps_lower_the_loss_and_do_not_raise_the_depth_error() {
         mean_abs_error(&before, &scene.depths),
         mean_abs_error(&after, &scene.depths),
     );
-    eprintln!("losses {losses:?}; depth error {e0} → {e1}; kept {:?}", result.kept);
+    eprintln!(
+        "losses {losses:?}; depth error {e0} → {e1}; kept {:?}",
+        result.kept
+    );
     assert!(e1 <= e0 * 1.05, "depth error grew: {e0} → {e1}");
 
     // A rerun finds the finished run and does no more steps.

@@ -3,16 +3,19 @@
 use crate::progress;
 use anyhow::{Context, Result, bail};
 use awmvs_net::predict::DepthMethod;
-use awmvs_pipeline::adapt::LabelSource;
+use awmvs_pipeline::adapt::{LabelSource, Supervision};
 use awmvs_pipeline::{AdaptConfig, AdaptEvent, AdaptRun, PipelineConfig, PredictEvent};
 use std::path::{Path, PathBuf};
 
-/// Fine-tune the network on a scene's own images, without ground truth (pseudo-labels).
+/// Fine-tune the network on a scene's own images, without ground truth (pseudo-labels or photometric).
 ///
-/// Every view is predicted once by the label source (the classical plane sweep by default, or
-/// the network itself); the pixels whose depth at least one other view confirms (fusion's
-/// round trip, within 1 px and 1% depth by default) become training targets, and the network
-/// (the built-in weights, or --weights) is fine-tuned on them with the paper's loss. The
+/// Pseudo-labels (default): every view is predicted once by the label source (the classical
+/// plane sweep by default, or the network itself); the pixels whose depth at least one other
+/// view confirms (fusion's round trip, within 1 px and 1% depth by default) become training
+/// targets, and the network (the built-in weights, or --weights) is fine-tuned on them with
+/// the paper's loss. `--supervision photometric` trains on the images alone instead: each
+/// source warped into the reference through the predicted depth must look like it (SSIM + L1,
+/// the best source per pixel), plus edge-aware smoothness; `both` adds the two. The
 /// prediction flags (--views, --depth-num, --max-width, ...) set the resolution the labels and
 /// the training images have: use the ones you will predict with.
 ///
@@ -31,6 +34,11 @@ pub struct Args {
 /// The adaptation's own flags (over the config's `[adapt]` table).
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct AdaptArgs {
+    /// What supervises the fine-tuning: consistency-checked pseudo-labels (default), the
+    /// photometric loss (SSIM + L1 reprojection between the views, edge-aware smoothness) or
+    /// both.
+    #[arg(long, value_enum)]
+    pub supervision: Option<SupervisionName>,
     /// Where the pseudo-labels come from.
     #[arg(long, value_enum)]
     pub labels: Option<LabelName>,
@@ -46,6 +54,13 @@ pub struct AdaptArgs {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SupervisionName {
+    PseudoLabels,
+    Photometric,
+    Both,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum LabelName {
     PlaneSweep,
     Network,
@@ -55,6 +70,13 @@ impl AdaptArgs {
     /// The `[adapt]` table of `file` (or the defaults), with these flags over it.
     pub fn effective(&self, file: &PipelineConfig) -> Result<AdaptConfig> {
         let mut cfg = file.adapt.clone().unwrap_or_default();
+        if let Some(v) = self.supervision {
+            cfg.supervision = match v {
+                SupervisionName::PseudoLabels => Supervision::PseudoLabels,
+                SupervisionName::Photometric => Supervision::Photometric,
+                SupervisionName::Both => Supervision::Both,
+            };
+        }
         if let Some(l) = self.labels {
             cfg.labels.source = match l {
                 LabelName::PlaneSweep => LabelSource::PlaneSweep,

@@ -7,6 +7,7 @@ use crate::data::{RangeOptions, SampleConfig, ValSplit};
 use crate::device::DeviceKind;
 use crate::loss::LossConfig;
 use crate::model::NetConfig;
+use crate::photometric::PhotometricConfig;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -26,6 +27,11 @@ pub struct TrainConfig {
     pub net: NetConfig,
     /// The loss (default: the paper's adaptive Wasserstein loss).
     pub loss: LossConfig,
+    /// Also the photometric loss of self-supervision (`[photometric]`; absent: none), added
+    /// to `loss` on every training step (`awmvs adapt` with photometric supervision). Pixels
+    /// without GT then still give a gradient; validation stays supervised.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub photometric: Option<PhotometricConfig>,
     /// Optimiser, learning-rate schedule, batch size and gradient clipping.
     pub optim: OptimConfig,
     /// Number of epochs (the paper does not say; D²HC trains 10).
@@ -64,6 +70,7 @@ impl Default for TrainConfig {
             sample: SampleConfig::default(),
             net: NetConfig::default(),
             loss: LossConfig::default(),
+            photometric: None,
             optim: OptimConfig::default(),
             epochs: 10,
             steps_per_epoch: 0,
@@ -313,6 +320,9 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<(), TrainError> {
         self.net.validate().map_err(|e| bad("net", e))?;
         self.loss.validate().map_err(|e| bad("loss", e))?;
+        if let Some(p) = &self.photometric {
+            p.validate().map_err(|e| bad("photometric", e))?;
+        }
         self.sample.validate().map_err(|e| bad("sample", e))?;
         let o = &self.optim;
         if !(o.lr.is_finite() && o.lr > 0.0) {

@@ -271,6 +271,31 @@ fn scalar(t: Tensor<1>) -> Result<f64, TrainError> {
     Ok(v.first().map_or(f64::NAN, |x| f64::from(*x)))
 }
 
+/// Adds the photometric loss of `batch` to `l`: to the total, as the parts `photometric`
+/// (reprojection) and `smoothness`, and counting every image (each has pixels some source sees).
+fn add_photometric(
+    l: &mut crate::loss::LossOutput,
+    batch: &crate::batch::MvsBatch,
+    out: &crate::model::TrainOutput,
+    cfg: &crate::photometric::PhotometricConfig,
+) -> Result<(), TrainError> {
+    use crate::photometric::{mean_moved_depth, photometric_loss};
+    let depth = mean_moved_depth(
+        out.prob.clone(),
+        out.offset_units.clone(),
+        out.depths.clone(),
+        out.spacing.clone(),
+    );
+    let p = photometric_loss(&batch.images, &batch.cameras, depth, cfg)?;
+    let reprojection = scalar(p.reprojection)?;
+    let smoothness = scalar(p.smoothness)?;
+    l.total = l.total.clone() + p.total;
+    l.parts.push(("photometric", reprojection));
+    l.parts.push(("smoothness", smoothness));
+    l.num_valid_images = batch.images.dims()[0];
+    Ok(())
+}
+
 impl Trainer {
     /// Starts a fresh run in `run` (created; refused if it already holds checkpoints, so that
     /// a run is never overwritten by accident). `init` loads starting weights (fine-tuning;
@@ -658,7 +683,10 @@ impl Trainer {
                 .train
                 .batch(&indices, Some((self.config.seed, step)), &self.device)?;
         let out = self.net.forward_train(&batch)?;
-        let l = loss(&self.config.loss, &out, gt.clone())?;
+        let mut l = loss(&self.config.loss, &out, gt.clone())?;
+        if let Some(p) = &self.config.photometric {
+            add_photometric(&mut l, &batch, &out, p)?;
+        }
         let value = scalar(l.total.clone())?;
         let non_finite = |what, value| TrainError::NonFinite {
             step: step + 1,
