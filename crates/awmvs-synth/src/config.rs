@@ -63,7 +63,59 @@ impl Default for SynthConfig {
     }
 }
 
-/// Cameras on a hemisphere arc around the scene, looking at its centre.
+/// Whether a value equals its type's default (new fields are not written when default, so that
+/// the `synth.toml` of a config that does not use them is unchanged).
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
+}
+
+/// How the cameras are laid out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RigKind {
+    /// Views on a hemisphere arc around the scene, looking at its centre (like DTU).
+    #[default]
+    Arc,
+    /// A hand-held walk: views along a smooth path with forward and sideways motion, looking
+    /// roughly at the scene (see [`WalkConfig`]).
+    Walk,
+}
+
+/// The hand-held walk rig (`rig.kind = "walk"`). The path ends at the point nearest the scene,
+/// at a distance drawn from `rig.distance` and a height from `rig.elevation_deg`; the camera
+/// walks towards it, so no view is nearer the scene centre than `rig.distance[0] − sway`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WalkConfig {
+    /// Length of the path covered by the views, scene units.
+    pub path_length: f64,
+    /// Range of the walking direction, degrees: 0 walks sideways (across the line of sight),
+    /// 90 walks straight at the scene. Each scene draws one heading from it.
+    pub heading_deg: [f64; 2],
+    /// Amplitude of the smooth sideways sway of the path, scene units.
+    pub sway: f64,
+    /// Amplitude of the vertical bob of the hand-held camera, scene units.
+    pub bob: f64,
+    /// Random displacement of each view along the path, as a fraction of the view spacing.
+    pub spacing_jitter: f64,
+    /// Random yaw and pitch of each view away from the look-at point, degrees.
+    pub look_jitter_deg: f64,
+}
+
+impl Default for WalkConfig {
+    fn default() -> Self {
+        Self {
+            path_length: 2.5,
+            heading_deg: [0.0, 60.0],
+            sway: 0.08,
+            bob: 0.03,
+            spacing_jitter: 0.2,
+            look_jitter_deg: 2.0,
+        }
+    }
+}
+
+/// Camera placement and intrinsics: a hemisphere arc around the scene (default) or a walk.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RigConfig {
@@ -85,6 +137,12 @@ pub struct RigConfig {
     pub aspect_jitter: f64,
     /// Principal point offset from the image centre, uniform within this fraction of the size.
     pub principal_jitter: f64,
+    /// Camera layout: `"arc"` (default) or `"walk"`.
+    #[serde(skip_serializing_if = "is_default")]
+    pub kind: RigKind,
+    /// Parameters of the walk rig (used when `kind = "walk"`).
+    #[serde(skip_serializing_if = "is_default")]
+    pub walk: WalkConfig,
 }
 
 impl Default for RigConfig {
@@ -99,6 +157,8 @@ impl Default for RigConfig {
             hfov_deg: [45.0, 60.0],
             aspect_jitter: 0.01,
             principal_jitter: 0.03,
+            kind: RigKind::Arc,
+            walk: WalkConfig::default(),
         }
     }
 }
@@ -123,6 +183,62 @@ pub struct SceneConfig {
     /// Finest texture detail, in pixels at the mean camera distance: textures follow the
     /// resolution so that they are neither aliased nor blank.
     pub detail_px: f64,
+    /// Inclusive range of the number of thin rods (poles and leaning sticks, finite cylinders
+    /// of any orientation), placed among the objects.
+    #[serde(skip_serializing_if = "is_default")]
+    pub num_rods: [usize; 2],
+    /// Range of rod radii, in pixels at the mean camera distance (so that "thin" follows the
+    /// resolution).
+    #[serde(skip_serializing_if = "is_default_rod_radius")]
+    pub rod_radius_px: [f64; 2],
+    /// Inclusive range of the number of large occluders (boxes, spheres, posts) standing
+    /// between a camera and the scene, near that camera.
+    #[serde(skip_serializing_if = "is_default")]
+    pub num_occluders: [usize; 2],
+    /// Inclusive range of the number of background panels at other depths: tall panels
+    /// beyond the wall (rising above it) and low panels between the objects and the wall, on
+    /// the side facing the cameras.
+    #[serde(skip_serializing_if = "is_default")]
+    pub num_background: [usize; 2],
+    /// Texture kinds beyond the default noise/checker/stripes mix.
+    #[serde(skip_serializing_if = "is_default")]
+    pub textures: TextureConfig,
+}
+
+fn is_default_rod_radius(v: &[f64; 2]) -> bool {
+    *v == SceneConfig::default().rod_radius_px
+}
+
+/// Extra texture kinds, drawn per surface with the given probabilities (by a hash of the
+/// texture's seed, so the layout is the same as without them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TextureConfig {
+    /// Probability that a surface is weakly textured: a near-uniform albedo.
+    pub weak_prob: f64,
+    /// Relative brightness variation of weakly textured surfaces (0.02 ⇒ ±1 %).
+    pub weak_contrast: f64,
+    /// Probability that a surface carries a strictly periodic pattern (tiles with grout,
+    /// hard stripes or a two-colour checker), the classic stereo ambiguity.
+    pub repetitive_prob: f64,
+    /// Range of the period of repetitive patterns, scene units.
+    pub repetitive_period: [f64; 2],
+    /// Range of a log-uniform factor on the size of every other texture's pattern (checker
+    /// cells, stripe period, colour blobs), so textures come at several scales. The fine
+    /// brightness noise stays at `detail_px`.
+    pub size_factor: [f64; 2],
+}
+
+impl Default for TextureConfig {
+    fn default() -> Self {
+        Self {
+            weak_prob: 0.0,
+            weak_contrast: 0.02,
+            repetitive_prob: 0.0,
+            repetitive_period: [0.08, 0.4],
+            size_factor: [1.0, 1.0],
+        }
+    }
 }
 
 impl Default for SceneConfig {
@@ -135,6 +251,11 @@ impl Default for SceneConfig {
             wall_height: 4.0,
             ground_radius: 9.0,
             detail_px: 2.5,
+            num_rods: [0, 0],
+            rod_radius_px: [1.0, 3.0],
+            num_occluders: [0, 0],
+            num_background: [0, 0],
+            textures: TextureConfig::default(),
         }
     }
 }
@@ -158,6 +279,98 @@ pub struct RenderConfig {
     pub exposure_jitter: f64,
     /// Standard deviation of Gaussian sensor noise, in 8-bit levels.
     pub noise_std: f64,
+    /// The light: a point (default) or an area light with soft shadows.
+    #[serde(skip_serializing_if = "is_default")]
+    pub light: LightConfig,
+    /// Per-view camera effects applied to the rendered image (all off by default).
+    #[serde(skip_serializing_if = "is_default")]
+    pub camera: CameraFxConfig,
+}
+
+/// Shape of the light.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LightKind {
+    /// A point light: hard shadows.
+    #[default]
+    Point,
+    /// A disc of radius `size` facing the scene centre.
+    Disc,
+    /// A square of half-side `size` facing the scene centre.
+    Rect,
+}
+
+/// The light source. An area light is sampled at `samples` fixed points (the same for every
+/// pixel and view, so shadows are view-consistent), each carrying `1/samples` of the power.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LightConfig {
+    /// `"point"`, `"disc"` or `"rect"`.
+    pub kind: LightKind,
+    /// Disc radius or square half-side, scene units (the light stands 5–8 units away).
+    pub size: f64,
+    /// Number of points sampled on an area light (shadow rays per shading point).
+    pub samples: usize,
+}
+
+impl Default for LightConfig {
+    fn default() -> Self {
+        Self {
+            kind: LightKind::Point,
+            size: 0.6,
+            samples: 16,
+        }
+    }
+}
+
+/// Per-view camera effects, applied in this order: vignetting and blur (optics) on the linear
+/// image, shot and read noise (sensor), white balance, gamma with the Gaussian `noise_std`
+/// and 8-bit rounding, then JPEG-like block-DCT quantisation. They never change GT depth.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraFxConfig {
+    /// Per-view white balance: each channel's gain is `1 + e` with `e` uniform in
+    /// `±white_balance_jitter` (a colour cast that differs between views).
+    pub white_balance_jitter: f64,
+    /// Brightness lost in the image corners, in `[0, 1)`: a cos⁴-law falloff
+    /// `(1 + a²ρ²)⁻²` in the distance ρ from the centre (1 at the corners), with `a` chosen
+    /// so that the corners get `1 − vignetting`.
+    pub vignetting: f64,
+    /// Range of the per-view Gaussian blur standard deviation, pixels (defocus and lens
+    /// softness; `[0, 0]` is off).
+    pub blur_sigma_px: [f64; 2],
+    /// Sensor full-well capacity in electrons at linear full scale (shot noise has variance
+    /// `signal` electrons); 0 turns shot and read noise off.
+    pub full_well_electrons: f64,
+    /// Read noise standard deviation, electrons (needs `full_well_electrons > 0`).
+    pub read_noise_electrons: f64,
+    /// JPEG-like compression quality, 1–100 (IJG scaling of the standard luma and chroma
+    /// tables, 8x8 DCT on YCbCr, no chroma subsampling); 0 is off.
+    pub jpeg_quality: u32,
+}
+
+impl Default for CameraFxConfig {
+    fn default() -> Self {
+        Self {
+            white_balance_jitter: 0.0,
+            vignetting: 0.0,
+            blur_sigma_px: [0.0, 0.0],
+            full_well_electrons: 0.0,
+            read_noise_electrons: 0.0,
+            jpeg_quality: 0,
+        }
+    }
+}
+
+impl CameraFxConfig {
+    /// Whether every effect is off (the image is then exactly the plain render).
+    pub fn is_off(&self) -> bool {
+        self.white_balance_jitter == 0.0
+            && self.vignetting == 0.0
+            && self.blur_sigma_px[1] == 0.0
+            && self.full_well_electrons == 0.0
+            && self.jpeg_quality == 0
+    }
 }
 
 impl Default for RenderConfig {
@@ -170,6 +383,8 @@ impl Default for RenderConfig {
             shadows: true,
             exposure_jitter: 0.03,
             noise_std: 1.0,
+            light: LightConfig::default(),
+            camera: CameraFxConfig::default(),
         }
     }
 }
@@ -248,13 +463,73 @@ impl SynthConfig {
         if !(rig.principal_jitter.is_finite() && (0.0..0.5).contains(&rig.principal_jitter)) {
             return Err(bad("rig.principal_jitter", "must be in [0, 0.5)".into()));
         }
+        let wk = &rig.walk;
+        if rig.kind == RigKind::Walk {
+            check_range("rig.walk.heading_deg", wk.heading_deg, 0.0, 90.0)?;
+            check_nonneg("rig.walk.path_length", wk.path_length)?;
+            check_nonneg("rig.walk.sway", wk.sway)?;
+            check_nonneg("rig.walk.bob", wk.bob)?;
+            check_nonneg("rig.walk.look_jitter_deg", wk.look_jitter_deg)?;
+            if !(wk.spacing_jitter.is_finite() && (0.0..0.5).contains(&wk.spacing_jitter)) {
+                return Err(bad("rig.walk.spacing_jitter", "must be in [0, 0.5)".into()));
+            }
+            if wk.sway >= 0.5 * rig.distance[0] {
+                return Err(bad(
+                    "rig.walk.sway",
+                    format!(
+                        "{} must be below half of rig.distance[0] ({})",
+                        wk.sway, rig.distance[0]
+                    ),
+                ));
+            }
+        }
         let sc = &self.scene;
-        if sc.num_objects[0] > sc.num_objects[1] || sc.num_mounds[0] > sc.num_mounds[1] {
+        for (field, r) in [
+            ("scene.num_objects", sc.num_objects),
+            ("scene.num_mounds", sc.num_mounds),
+            ("scene.num_rods", sc.num_rods),
+            ("scene.num_occluders", sc.num_occluders),
+            ("scene.num_background", sc.num_background),
+        ] {
+            if r[0] > r[1] {
+                return Err(bad(field, format!("[{}, {}] must be ordered", r[0], r[1])));
+            }
+            if r[1] > 64 {
+                return Err(bad(field, format!("{} objects at most 64", r[1])));
+            }
+        }
+        check_range("scene.rod_radius_px", sc.rod_radius_px, 0.05, 1e3)?;
+        let tx = &sc.textures;
+        for (field, v) in [
+            ("scene.textures.weak_prob", tx.weak_prob),
+            ("scene.textures.repetitive_prob", tx.repetitive_prob),
+        ] {
+            if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
+                return Err(bad(field, format!("{v} must be in [0, 1]")));
+            }
+        }
+        if tx.weak_prob + tx.repetitive_prob > 1.0 {
             return Err(bad(
-                "scene.num_objects/num_mounds",
-                "ranges must be ordered".into(),
+                "scene.textures.weak_prob/repetitive_prob",
+                format!(
+                    "{} + {} must not exceed 1",
+                    tx.weak_prob, tx.repetitive_prob
+                ),
             ));
         }
+        if !(tx.weak_contrast.is_finite() && (0.0..=1.0).contains(&tx.weak_contrast)) {
+            return Err(bad(
+                "scene.textures.weak_contrast",
+                "must be in [0, 1]".into(),
+            ));
+        }
+        check_range(
+            "scene.textures.repetitive_period",
+            tx.repetitive_period,
+            1e-4,
+            1e3,
+        )?;
+        check_range("scene.textures.size_factor", tx.size_factor, 1e-2, 1e2)?;
         for (field, v) in [
             ("scene.layout_radius", sc.layout_radius),
             ("scene.wall_radius", sc.wall_radius),
@@ -276,6 +551,48 @@ impl SynthConfig {
         check_nonneg("render.noise_std", r.noise_std)?;
         if !(r.exposure_jitter.is_finite() && (0.0..1.0).contains(&r.exposure_jitter)) {
             return Err(bad("render.exposure_jitter", "must be in [0, 1)".into()));
+        }
+        if r.light.kind != LightKind::Point {
+            if !(r.light.size.is_finite() && r.light.size > 0.0) {
+                return Err(bad(
+                    "render.light.size",
+                    format!("{} must be finite and > 0", r.light.size),
+                ));
+            }
+            if r.light.samples == 0 || r.light.samples > 256 {
+                return Err(bad("render.light.samples", "must be in 1..=256".into()));
+            }
+        }
+        let fx = &r.camera;
+        if !(fx.white_balance_jitter.is_finite() && (0.0..0.5).contains(&fx.white_balance_jitter)) {
+            return Err(bad(
+                "render.camera.white_balance_jitter",
+                format!("{} must be in [0, 0.5)", fx.white_balance_jitter),
+            ));
+        }
+        if !(fx.vignetting.is_finite() && (0.0..1.0).contains(&fx.vignetting)) {
+            return Err(bad(
+                "render.camera.vignetting",
+                format!("{} must be in [0, 1)", fx.vignetting),
+            ));
+        }
+        check_range("render.camera.blur_sigma_px", fx.blur_sigma_px, 0.0, 20.0)?;
+        check_nonneg("render.camera.full_well_electrons", fx.full_well_electrons)?;
+        check_nonneg(
+            "render.camera.read_noise_electrons",
+            fx.read_noise_electrons,
+        )?;
+        if fx.read_noise_electrons > 0.0 && fx.full_well_electrons == 0.0 {
+            return Err(bad(
+                "render.camera.read_noise_electrons",
+                "needs render.camera.full_well_electrons > 0".into(),
+            ));
+        }
+        if fx.jpeg_quality > 100 {
+            return Err(bad(
+                "render.camera.jpeg_quality",
+                format!("{} must be 0 (off) or in 1..=100", fx.jpeg_quality),
+            ));
         }
         let vs = &self.view_selection;
         if !(vs.sigma1_deg > 0.0 && vs.sigma2_deg > 0.0 && vs.theta0_deg.is_finite()) {

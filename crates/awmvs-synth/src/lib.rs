@@ -5,9 +5,17 @@
 //! from calibrated views on a hemisphere arc. Ground truth is exact: the z-depth of the first hit
 //! through every pixel centre. Everything derives from the config's seed, so the same config
 //! gives byte-identical files; training sets derive one seed per scene.
+//!
+//! Optional photo-like effects (all off by default, see `docs/synth.md`): per-view camera
+//! effects ([`camera_fx`]), an area light ([`light`]), weak and repetitive textures
+//! ([`texture`]), thin rods, occluders and background panels ([`extras`]) and a hand-held
+//! walk rig ([`rig`]).
 
+pub mod camera_fx;
 pub mod config;
+pub mod extras;
 pub mod gt;
+pub mod light;
 pub mod noise;
 pub mod render;
 pub mod rig;
@@ -16,7 +24,10 @@ pub mod shapes;
 pub mod texture;
 pub mod write;
 
-pub use config::{RenderConfig, RigConfig, SceneConfig, SynthConfig};
+pub use config::{
+    CameraFxConfig, LightConfig, LightKind, RenderConfig, RigConfig, RigKind, SceneConfig,
+    SynthConfig, TextureConfig, WalkConfig,
+};
 pub use write::{write_scene, write_training_set};
 
 use awmvs_core::{Camera, DepthMap, DepthRange, GeometryError, RgbImage};
@@ -67,15 +78,22 @@ pub struct SynthScene {
     pub gt_colors: Vec<[u8; 3]>,
 }
 
-/// Generates a scene from `cfg` (validated first).
-pub fn generate(cfg: &SynthConfig) -> Result<SynthScene, SynthError> {
+/// The world, cameras and per-view exposures of `cfg` (validated first), before rendering.
+pub fn build_scene(cfg: &SynthConfig) -> Result<(scene::World, Vec<Camera>, Vec<f64>), SynthError> {
     cfg.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let world = scene::build_world(&mut rng, cfg);
-    let cameras = rig::build_rig(&mut rng, cfg, world.center)?;
+    let mut world = scene::build_world(&mut rng, cfg);
+    let cameras = rig::build_cameras(&mut rng, cfg, world.center)?;
     let exposures: Vec<f64> = (0..cfg.num_views)
         .map(|_| 1.0 + cfg.render.exposure_jitter * (2.0 * rng.random::<f64>() - 1.0))
         .collect();
+    extras::add_extras(&mut world, cfg, &cameras);
+    Ok((world, cameras, exposures))
+}
+
+/// Generates a scene from `cfg` (validated first).
+pub fn generate(cfg: &SynthConfig) -> Result<SynthScene, SynthError> {
+    let (world, cameras, exposures) = build_scene(cfg)?;
     let mut images = Vec::with_capacity(cfg.num_views);
     let mut depths = Vec::with_capacity(cfg.num_views);
     for (view, (cam, &exposure)) in cameras.iter().zip(&exposures).enumerate() {

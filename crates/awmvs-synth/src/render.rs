@@ -2,8 +2,9 @@
 //! rays for anti-aliased colour. Every random choice is a hash of (seed, view, pixel, sample), so rows can
 //! be rendered in parallel in any order with identical results.
 
+use crate::camera_fx;
 use crate::config::SynthConfig;
-use crate::noise::{gaussian, hash_words, unit};
+use crate::noise::{hash_words, unit};
 use crate::scene::World;
 use awmvs_core::{Camera, DVec3, DepthMap, RgbImage};
 use rayon::prelude::*;
@@ -40,25 +41,38 @@ fn shade(world: &World, cfg: &SynthConfig, o: DVec3, d: DVec3) -> (DVec3, Option
     } else {
         sh.hit.normal
     };
-    let albedo = obj.material.texture.albedo(p);
-    let l = (world.light - p).normalize();
-    let ndl = n.dot(l);
+    let albedo = obj.material.texture.albedo(p, n);
     let ambient = cfg.render.ambient.min(1.0);
     let mut rad = albedo * ambient;
-    if ndl > 0.0 && (!cfg.render.shadows || world.lit(p, n)) {
-        let half = (l - d).normalize();
-        let spec = obj.material.specular * n.dot(half).max(0.0).powf(obj.material.shininess);
-        rad += (albedo * ((1.0 - ambient) * ndl) + DVec3::splat(spec)) * world.light_color;
+    if world.light_points.is_empty() {
+        let l = (world.light - p).normalize();
+        let ndl = n.dot(l);
+        if ndl > 0.0 && (!cfg.render.shadows || world.lit(p, n)) {
+            let half = (l - d).normalize();
+            let spec = obj.material.specular * n.dot(half).max(0.0).powf(obj.material.shininess);
+            rad += (albedo * ((1.0 - ambient) * ndl) + DVec3::splat(spec)) * world.light_color;
+        }
+    } else {
+        // Area light: each sample point carries 1/N of the power; the fraction of points
+        // visible from `p` makes the penumbra.
+        let (mut diffuse, mut spec) = (0.0, 0.0);
+        for &q in &world.light_points {
+            let l = (q - p).normalize();
+            let ndl = n.dot(l);
+            if ndl > 0.0 && (!cfg.render.shadows || world.lit_from(p, n, q)) {
+                let half = (l - d).normalize();
+                diffuse += ndl;
+                spec += obj.material.specular * n.dot(half).max(0.0).powf(obj.material.shininess);
+            }
+        }
+        let inv = 1.0 / world.light_points.len() as f64;
+        rad += (albedo * ((1.0 - ambient) * diffuse * inv) + DVec3::splat(spec * inv))
+            * world.light_color;
     }
     (rad, Some(sh.hit.t))
 }
 
-fn to_u8(linear: f64, noise: f64) -> u8 {
-    let v = linear.clamp(0.0, 1.0).powf(1.0 / 2.2) * 255.0 + noise;
-    v.round().clamp(0.0, 255.0) as u8
-}
-
-/// Renders one view: image and GT depth.
+/// Renders one view: image (through [`camera_fx::develop`]) and GT depth.
 pub fn render_view(
     world: &World,
     cfg: &SynthConfig,
@@ -68,7 +82,7 @@ pub fn render_view(
     let (w, h) = (cfg.width, cfg.height);
     let spp = cfg.render.samples_per_pixel.max(1);
     let o = cam.center();
-    let rows: Vec<(Vec<[u8; 3]>, Vec<f32>)> = (0..h)
+    let rows: Vec<(Vec<DVec3>, Vec<f32>)> = (0..h)
         .into_par_iter()
         .map(|r| {
             let mut colors = Vec::with_capacity(w);
@@ -91,13 +105,7 @@ pub fn render_view(
                 }
                 acc /= spp as f64;
                 acc *= vp.exposure;
-                let std = cfg.render.noise_std;
-                let nk = key(u64::MAX);
-                colors.push([
-                    to_u8(acc.x, std * gaussian(nk)),
-                    to_u8(acc.y, std * gaussian(nk ^ 1)),
-                    to_u8(acc.z, std * gaussian(nk ^ 2)),
-                ]);
+                colors.push(acc);
                 depths.push(depth);
             }
             (colors, depths)
@@ -110,7 +118,7 @@ pub fn render_view(
         depth.extend(d);
     }
     (
-        RgbImage::from_fn(w, h, |c, r| image[r * w + c]),
+        camera_fx::develop(image, cfg, vp.view),
         DepthMap::from_fn(w, h, |c, r| depth[r * w + c]),
     )
 }

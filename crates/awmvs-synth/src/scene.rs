@@ -1,7 +1,8 @@
 //! Random scene layout: textured primitives on a ground disc inside a backdrop wall, lit by
-//! one point light.
+//! one point or area light. Optional extra geometry is added by [`crate::extras`].
 
 use crate::config::SynthConfig;
+use crate::light::area_light_points;
 use crate::shapes::{Hit, Mound, Shape, T_MIN, Wave};
 use crate::texture::Texture;
 use awmvs_core::{DMat3, DVec2, DVec3};
@@ -31,8 +32,10 @@ pub struct Object {
 #[derive(Debug, Clone, PartialEq)]
 pub struct World {
     pub objects: Vec<Object>,
-    /// Point light position.
+    /// Point light position (the centre of an area light).
     pub light: DVec3,
+    /// Sample points of an area light; empty for a point light (then `light` alone).
+    pub light_points: Vec<DVec3>,
     /// Light colour and intensity (linear RGB).
     pub light_color: DVec3,
     /// The point the cameras aim at.
@@ -62,8 +65,14 @@ impl World {
 
     /// Whether the segment from `p` (on a surface with normal `n`) to the light is free.
     pub fn lit(&self, p: DVec3, n: DVec3) -> bool {
+        self.lit_from(p, n, self.light)
+    }
+
+    /// Whether the segment from `p` (on a surface with normal `n`) to the light point `q`
+    /// is free.
+    pub fn lit_from(&self, p: DVec3, n: DVec3, q: DVec3) -> bool {
         let start = p + n * (1e-6 * (1.0 + p.length()));
-        let to_light = self.light - start;
+        let to_light = q - start;
         let dist = to_light.length();
         if dist <= T_MIN {
             return true;
@@ -76,7 +85,9 @@ impl World {
     }
 }
 
-fn material(
+/// A random material; the texture kinds of `scene.textures` are applied by a hash of the
+/// texture's seed, so they draw nothing more from `rng`.
+pub(crate) fn material(
     rng: &mut impl Rng,
     cfg: &SynthConfig,
     fine_freq: f64,
@@ -85,28 +96,32 @@ fn material(
     let [s0, s1] = cfg.render.specular;
     let [h0, h1] = cfg.render.shininess;
     Material {
-        texture: Texture::random(rng, fine_freq, pattern),
+        texture: Texture::random(rng, fine_freq, pattern).restyle(&cfg.scene.textures),
         specular: s0 + (s1 - s0) * rng.random::<f64>(),
         shininess: h0 + (h1 - h0) * rng.random::<f64>(),
     }
 }
 
-fn uniform(rng: &mut impl Rng, lo: f64, hi: f64) -> f64 {
+pub(crate) fn uniform(rng: &mut impl Rng, lo: f64, hi: f64) -> f64 {
     lo + (hi - lo) * rng.random::<f64>()
 }
 
-fn in_disc(rng: &mut impl Rng, radius: f64) -> DVec2 {
+pub(crate) fn in_disc(rng: &mut impl Rng, radius: f64) -> DVec2 {
     let r = radius * rng.random::<f64>().sqrt();
     let a = std::f64::consts::TAU * rng.random::<f64>();
     DVec2::new(r * a.cos(), r * a.sin())
 }
 
-/// Lattice frequency of the finest texture detail: `detail_px` pixels at the mean distance.
-pub fn fine_frequency(cfg: &SynthConfig) -> f64 {
+/// Size of one pixel at the mean camera distance and mean field of view, scene units.
+pub fn pixel_footprint(cfg: &SynthConfig) -> f64 {
     let dist = 0.5 * (cfg.rig.distance[0] + cfg.rig.distance[1]);
     let hfov = 0.5 * (cfg.rig.hfov_deg[0] + cfg.rig.hfov_deg[1]);
-    let footprint = 2.0 * dist * (0.5 * hfov.to_radians()).tan() / cfg.width as f64;
-    1.0 / (cfg.scene.detail_px * footprint)
+    2.0 * dist * (0.5 * hfov.to_radians()).tan() / cfg.width as f64
+}
+
+/// Lattice frequency of the finest texture detail: `detail_px` pixels at the mean distance.
+pub fn fine_frequency(cfg: &SynthConfig) -> f64 {
+    1.0 / (cfg.scene.detail_px * pixel_footprint(cfg))
 }
 
 /// Builds a random scene. Every draw comes from `rng` in a fixed order.
@@ -213,10 +228,12 @@ pub fn build_world(rng: &mut impl Rng, cfg: &SynthConfig) -> World {
         uniform(rng, 0.9, 1.1),
         uniform(rng, 0.9, 1.1),
     );
+    let center = DVec3::new(0.0, 0.0, 0.3);
     World {
         objects,
         light,
+        light_points: area_light_points(&cfg.render.light, cfg.seed, light, center),
         light_color: tint * uniform(rng, 0.9, 1.2),
-        center: DVec3::new(0.0, 0.0, 0.3),
+        center,
     }
 }

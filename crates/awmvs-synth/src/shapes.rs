@@ -60,6 +60,15 @@ pub enum Shape {
         radius: f64,
         height: f64,
     },
+    /// A finite cylinder of any orientation (thin rods, posts): `to_local` is the rotation
+    /// from world offsets (from `base`, the centre of one end cap) to a frame whose z is the
+    /// axis, so in that frame it is the upright cylinder of `radius` and `length`.
+    Rod {
+        base: DVec3,
+        to_local: DMat3,
+        radius: f64,
+        length: f64,
+    },
     /// A bumpy height-field mound (the displaced surface).
     Mound(Mound),
     /// The ground disc z = 0, seen from above only.
@@ -96,6 +105,17 @@ fn quadratic(a: f64, b: f64, c: f64) -> Option<(f64, f64)> {
     Some(if t0 <= t1 { (t0, t1) } else { (t1, t0) })
 }
 
+/// The rotation taking world offsets to a frame whose z axis is the unit `axis` (for
+/// [`Shape::Rod`]).
+pub fn frame_to_local(axis: DVec3) -> DMat3 {
+    let z = axis.normalize();
+    let helper = if z.z.abs() < 0.9 { DVec3::Z } else { DVec3::X };
+    let x = helper.cross(z).normalize();
+    let y = z.cross(x);
+    // Rows x, y, z: local = R · world.
+    DMat3::from_cols(x, y, z).transpose()
+}
+
 impl Shape {
     /// Whether anything of the shape lies on the ray before `t_max` (shadow rays).
     pub fn occludes(&self, o: DVec3, d: DVec3, t_max: f64) -> bool {
@@ -130,6 +150,17 @@ impl Shape {
                 );
                 (q.max(DVec2::ZERO).length() + q.max_element().min(0.0)).abs()
             }
+            Shape::Rod {
+                base,
+                to_local,
+                radius,
+                length,
+            } => Shape::Cylinder {
+                base: DVec3::ZERO,
+                radius: *radius,
+                height: *length,
+            }
+            .surface_residual(*to_local * (p - *base)),
             Shape::Mound(m) => {
                 if (DVec2::new(p.x, p.y) - m.center).length() < m.radius {
                     (p.z - m.height_at(DVec2::new(p.x, p.y))).abs()
@@ -207,6 +238,25 @@ impl Shape {
                 radius,
                 height,
             } => cylinder(o - *base, d, *radius, *height, t_max),
+            Shape::Rod {
+                base,
+                to_local,
+                radius,
+                length,
+            } => {
+                // A rotation keeps the ray unit and its parameter t.
+                let h = cylinder(
+                    *to_local * (o - *base),
+                    *to_local * d,
+                    *radius,
+                    *length,
+                    t_max,
+                )?;
+                Some(Hit {
+                    t: h.t,
+                    normal: to_local.transpose() * h.normal,
+                })
+            }
             Shape::Mound(m) => m.intersect(o, d, t_max),
             Shape::Ground { radius } => {
                 if d.z >= 0.0 || o.z <= 0.0 {
@@ -528,6 +578,35 @@ mod tests {
             .intersect(DVec3::new(-5.0, 0.0, 1.0), DVec3::X, 100.0)
             .unwrap();
         assert!(approx(h.t, 4.0, 1e-12) && approx(h.normal.x, -1.0, 1e-12));
+    }
+
+    #[test]
+    fn tilted_rod_hits_match_the_infinite_cylinder() {
+        let axis = DVec3::new(0.3, -0.2, 1.0).normalize();
+        let base = DVec3::new(0.5, 0.2, 0.0);
+        let radius = 0.02;
+        let rod = Shape::Rod {
+            base,
+            to_local: frame_to_local(axis),
+            radius,
+            length: 2.0,
+        };
+        let o = DVec3::new(-4.0, 0.7, 1.2);
+        for k in 0..50 {
+            // Aim at points on the axis, offset sideways by less than the radius.
+            let a = base + axis * (0.2 + 0.03 * k as f64);
+            let side = axis.cross(DVec3::Z).normalize() * (radius * (k as f64 / 50.0 - 0.5));
+            let d = (a + side - o).normalize();
+            let h = rod.intersect(o, d, 100.0).unwrap();
+            // Infinite cylinder: |(o + t d − base) × axis| = radius, nearer root.
+            let (w, dd) = ((o - base).cross(axis), d.cross(axis));
+            let (qa, qb, qc) = (dd.dot(dd), w.dot(dd), w.dot(w) - radius * radius);
+            let t = (-qb - (qb * qb - qa * qc).sqrt()) / qa;
+            assert!(approx(h.t, t, 1e-9 * t), "{} vs {t}", h.t);
+            assert!(rod.surface_residual(o + d * h.t) < 1e-9);
+            assert!(h.normal.dot(axis).abs() < 1e-9 && h.normal.dot(d) < 0.0);
+        }
+        assert!(rod.intersect(o, DVec3::Z, 100.0).is_none());
     }
 
     #[test]
