@@ -195,9 +195,9 @@ pub struct SceneConfig {
     /// between a camera and the scene, near that camera.
     #[serde(skip_serializing_if = "is_default")]
     pub num_occluders: [usize; 2],
-    /// Inclusive range of the number of background panels at other depths: tall panels
-    /// beyond the wall (rising above it) and low panels between the objects and the wall, on
-    /// the side facing the cameras.
+    /// Inclusive range of the number of background panels at other depths than the wall:
+    /// tall boards near the wall and lower panels between the objects and the wall, on the
+    /// far side as seen from the cameras.
     #[serde(skip_serializing_if = "is_default")]
     pub num_background: [usize; 2],
     /// Texture kinds beyond the default noise/checker/stripes mix.

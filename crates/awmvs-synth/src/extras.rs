@@ -166,9 +166,10 @@ fn occluders(
     out
 }
 
-/// Background panels (thin boxes facing the centre) on the side away from the cameras: half
-/// beyond the wall (radius 1.15–1.8 walls, rising above it), half between the objects and the
-/// wall; so the background has other depths than the wall alone.
+/// Background panels (thin boxes facing the centre, ±20°) on the side away from the cameras,
+/// within ±60° of azimuth, so that the background has other depths than the wall alone:
+/// alternately tall boards near the wall (radius 0.75–0.95 of it, 40–90 % of its height)
+/// and lower panels between the objects and the wall.
 fn background(
     rng: &mut impl Rng,
     cfg: &SynthConfig,
@@ -194,17 +195,18 @@ fn background(
     for i in 0..n {
         for _ in 0..PLACEMENT_TRIES {
             let az = far_az + uniform(rng, -60f64.to_radians(), 60f64.to_radians());
-            let beyond = (i % 2 == 0) == (rng.random::<f64>() < 0.5);
-            let (radius, height) = if beyond {
+            let lo = sc.layout_radius + 0.4;
+            let (radius, height) = if i % 2 == 0 {
                 (
-                    sc.wall_radius * uniform(rng, 1.15, 1.8),
-                    sc.wall_height * uniform(rng, 1.1, 1.8),
+                    sc.wall_radius * uniform(rng, 0.75, 0.95),
+                    sc.wall_height * uniform(rng, 0.4, 0.9),
                 )
             } else {
-                let lo = sc.layout_radius + 0.4;
                 let hi = (sc.wall_radius - 0.3).max(lo);
                 (uniform(rng, lo, hi), uniform(rng, 0.5, 1.6))
             };
+            // Never inside the objects' layout, whatever the wall radius.
+            let radius = radius.max(lo);
             let half = DVec3::new(
                 uniform(rng, 0.4, 1.2),
                 uniform(rng, 0.03, 0.08),
