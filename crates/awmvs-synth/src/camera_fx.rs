@@ -204,6 +204,8 @@ fn dct_basis() -> [[f64; 8]; 8] {
 }
 
 /// Quantises one 8x8 block in place: forward DCT, rounding to multiples of `table`, inverse.
+// Index loops read as the DCT formulas do.
+#[allow(clippy::needless_range_loop)]
 fn quantise_block(block: &mut [[f64; 8]; 8], table: &[f64; 64], basis: &[[f64; 8]; 8]) {
     let mut tmp = [[0.0; 8]; 8];
     // Rows then columns: F = B f Bᵀ.
@@ -237,6 +239,8 @@ fn quantise_block(block: &mut [[f64; 8]; 8], table: &[f64; 64], basis: &[[f64; 8
 /// 8x8 block of each channel is DCT-quantised with the tables of `quality`, and the result is
 /// converted back and rounded. Blocks past the image edge are padded by replication. What a
 /// JPEG encoder and decoder would do, without chroma subsampling and entropy coding.
+// Block coordinates index several arrays at once; index loops read as the formulas do.
+#[allow(clippy::needless_range_loop)]
 pub fn jpeg_quantise(image: &mut RgbImage, quality: u32) {
     let (w, h) = image.dims();
     let (luma, chroma) = jpeg_tables(quality);

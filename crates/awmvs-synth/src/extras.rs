@@ -94,7 +94,7 @@ fn rods(rng: &mut impl Rng, cfg: &SynthConfig, cameras: &[Camera]) -> Vec<Shape>
 }
 
 /// Large occluders in front of randomly chosen cameras: 15–40 % of the way to the scene
-/// centre, 0–70 % of the half field of view off the optical axis, subtending 5–14° of radius:
+/// centre, 0–70 % of the half field of view off the optical axis, subtending 4–10° of radius:
 /// a sphere, a box or a post from the ground.
 fn occluders(
     rng: &mut impl Rng,
@@ -119,7 +119,7 @@ fn occluders(
             let dir =
                 (fwd * off.cos() + (right * psi.cos() + down * psi.sin()) * off.sin()).normalize();
             let c = eye + dir * dist;
-            let radius = dist * uniform(rng, 5f64.to_radians(), 14f64.to_radians()).tan();
+            let radius = dist * uniform(rng, 4f64.to_radians(), 10f64.to_radians()).tan();
             let kind = rng.random_range(0..3);
             let (shape, bound_center, bound) = match kind {
                 0 => (Shape::Sphere { center: c, radius }, c, radius),
