@@ -20,10 +20,11 @@ pub enum Pattern {
     Stripes { dir: DVec3, freq: f64, warp: f64 },
     /// Weak texture: one colour, brightness varying by `±contrast/2` (fine noise only).
     Uniform { contrast: f64 },
-    /// Strictly periodic square tiles of side `period` with darker grout lines, laid on the
+    /// Strictly periodic square tiles of side `period` (scene units) with darker grout lines, laid on the
     /// two world axes most across the surface normal (tri-planar).
     Tiles { period: f64, contrast: f64 },
-    /// Strictly periodic hard-edged two-colour stripes across `dir`, `period` units apart.
+    /// Strictly periodic hard-edged two-colour stripes across `dir`: one cycle (a stripe of
+    /// each colour) per `period` scene units.
     HardStripes {
         dir: DVec3,
         period: f64,
