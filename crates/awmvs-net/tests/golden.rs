@@ -20,6 +20,7 @@ use awmvs_net::drenet::DreNet;
 use awmvs_net::gate::GateNet;
 use awmvs_net::hu_lstm::{HuLstm, HuLstmState};
 use awmvs_net::offset_head::{OffsetHead, OffsetRange, bound_offset};
+use awmvs_net::photometric::{PhotometricConfig, photometric_loss};
 use awmvs_net::warp::{sampling_grid_px, warp_features};
 use awmvs_net::{AwmvsNet, HypothesisPlanes, LoadOptions, MvsBatch, NetConfig};
 use burn::module::Param;
@@ -289,6 +290,7 @@ fn golden_files_are_small_and_complete() {
         "cost.safetensors",
         "full_forward.safetensors",
         "kernels.safetensors",
+        "photometric.safetensors",
     ] {
         let n = std::fs::metadata(data_dir().join(f)).unwrap().len();
         assert!(n < 1_000_000, "{f}: {n} bytes");
@@ -992,5 +994,56 @@ fn group_norm_kernel_matches_pytorch_and_burn_values_and_gradients() {
             let e = max_rel_err(&format!("{name} {what} vs burn"), &a, &b);
             assert!(e <= TOL, "{name} {what}: ours vs burn {e:.3e}");
         }
+    }
+}
+
+#[test]
+fn photometric_loss_matches_pytorch_values_and_gradients() {
+    let dev = Device::flex().autodiff();
+    let g = Golden::open("photometric.safetensors");
+    let (k, r, t) = (g.values("K"), g.values("R"), g.values("t"));
+    let cameras: Vec<Vec<Camera>> = (0..2)
+        .map(|i| {
+            (0..3)
+                .map(|j| {
+                    let n = i * 3 + j;
+                    camera(
+                        &k[n * 9..n * 9 + 9],
+                        &r[n * 9..n * 9 + 9],
+                        &t[n * 3..n * 3 + 3],
+                    )
+                })
+                .collect()
+        })
+        .collect();
+    for (case, ssim_weight, smoothness_weight, min_over_sources) in
+        [("min", 0.85, 1e-3, true), ("mean", 0.5, 0.1, false)]
+    {
+        let images: Tensor<5> = g.tensor::<5>("images", &dev).require_grad();
+        let depth: Tensor<3> = g.tensor::<3>("depth", &dev).require_grad();
+        let cfg = PhotometricConfig {
+            ssim_weight,
+            smoothness_weight,
+            min_over_sources,
+        };
+        let out = photometric_loss(&images, &cameras, depth.clone(), &cfg).unwrap();
+        check(
+            &g,
+            &format!("{case}.reprojection"),
+            out.reprojection.clone(),
+        );
+        check(&g, &format!("{case}.smoothness"), out.smoothness.clone());
+        check(&g, &format!("{case}.total"), out.total.clone());
+        let grads = out.total.backward();
+        check(
+            &g,
+            &format!("{case}.grad_depth"),
+            depth.grad(&grads).expect("ddepth"),
+        );
+        check(
+            &g,
+            &format!("{case}.grad_images"),
+            images.grad(&grads).expect("dimages"),
+        );
     }
 }

@@ -7,7 +7,9 @@ use awmvs_io::{
     write_pair, write_pfm, write_png_rgb8,
 };
 use awmvs_net::train::{Split, read_metrics};
-use awmvs_pipeline::adapt::{AdaptTrainConfig, PseudoLabelConfig, write_pseudo_labels};
+use awmvs_pipeline::adapt::{
+    AdaptTrainConfig, PseudoLabelConfig, Supervision, write_pseudo_labels,
+};
 use awmvs_pipeline::{
     AdaptConfig, AdaptRun, PipelineConfig, PredictRun, adapt_scene, predict_scene,
 };
@@ -127,8 +129,10 @@ fn mean_abs_error(pred: &Path, gt: &[DepthMap]) -> f64 {
     sum / n as f64
 }
 
-#[test]
-fn a_few_adaptation_steps_lower_the_loss_and_do_not_raise_the_depth_error() {
+/// Adapts the built-in weights to a 64x48 synthetic scene for 12 steps with `supervision`;
+/// returns the per-step values of the loss part `part` (or the total) and the mean depth error
+/// against the GT before and after.
+fn adapt_small_scene(supervision: Supervision, part: Option<&str>) -> (Vec<f64>, f64, f64) {
     let (cfg, scene) = small_scene(64, 48, 4);
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path().join("scene");
@@ -141,6 +145,7 @@ fn a_few_adaptation_steps_lower_the_loss_and_do_not_raise_the_depth_error() {
     pipeline.predict.depth_num = 16;
     pipeline.settle_weights(None).unwrap();
     let adapt = AdaptConfig {
+        supervision,
         train: AdaptTrainConfig {
             steps: 12,
             crop_width: 64,
@@ -153,34 +158,41 @@ fn a_few_adaptation_steps_lower_the_loss_and_do_not_raise_the_depth_error() {
     };
     let run = dir.path().join("run");
     let stop = AtomicBool::new(false);
-    let result = adapt_scene(
-        &loaded,
-        &pipeline,
-        &adapt,
-        &run,
-        &AdaptRun::default(),
-        &stop,
-        &mut |_| {},
-    )
-    .unwrap();
+    let adapt_once = || {
+        adapt_scene(
+            &loaded,
+            &pipeline,
+            &adapt,
+            &run,
+            &AdaptRun::default(),
+            &stop,
+            &mut |_| {},
+        )
+        .unwrap()
+    };
+    let result = adapt_once();
     assert_eq!(result.step, 12);
     let weights = result.weights.expect("the run finished");
-    assert!(
-        result.kept.iter().all(|(_, k)| *k > 0.1),
-        "{:?}",
-        result.kept
-    );
-
-    let losses: Vec<f64> = read_metrics(&run.join("metrics.jsonl"))
+    if supervision == Supervision::Photometric {
+        assert!(
+            result.kept.iter().all(|(_, k)| *k == 0.0),
+            "{:?}",
+            result.kept
+        );
+    } else {
+        assert!(
+            result.kept.iter().all(|(_, k)| *k > 0.1),
+            "{:?}",
+            result.kept
+        );
+    }
+    let values: Vec<f64> = read_metrics(&run.join("metrics.jsonl"))
         .unwrap()
         .into_iter()
         .filter(|r| r.split == Split::Train)
-        .map(|r| r.loss)
+        .map(|r| part.map_or(r.loss, |p| r.parts[p]))
         .collect();
-    assert_eq!(losses.len(), 12);
-    let first: f64 = losses[..4].iter().sum();
-    let last: f64 = losses[8..].iter().sum();
-    assert!(last < first, "loss did not fall: {losses:?}");
+    assert_eq!(values.len(), 12);
 
     let before = dir.path().join("before");
     let after = dir.path().join("after");
@@ -202,26 +214,31 @@ fn a_few_adaptation_steps_lower_the_loss_and_do_not_raise_the_depth_error() {
         &mut |_| {},
     )
     .unwrap();
-    let (e0, e1) = (
+    let errors = (
         mean_abs_error(&before, &scene.depths),
         mean_abs_error(&after, &scene.depths),
     );
-    eprintln!(
-        "losses {losses:?}; depth error {e0} → {e1}; kept {:?}",
-        result.kept
-    );
-    assert!(e1 <= e0 * 1.05, "depth error grew: {e0} → {e1}");
-
     // A rerun finds the finished run and does no more steps.
-    let again = adapt_scene(
-        &loaded,
-        &pipeline,
-        &adapt,
-        &run,
-        &AdaptRun::default(),
-        &stop,
-        &mut |_| {},
-    )
-    .unwrap();
-    assert_eq!(again.step, 12);
+    assert_eq!(adapt_once().step, 12);
+    (values, errors.0, errors.1)
+}
+
+#[test]
+fn a_few_pseudo_label_steps_lower_the_loss_and_do_not_raise_the_depth_error() {
+    let (losses, e0, e1) = adapt_small_scene(Supervision::PseudoLabels, None);
+    eprintln!("losses {losses:?}; depth error {e0} → {e1}");
+    let first: f64 = losses[..4].iter().sum();
+    let last: f64 = losses[8..].iter().sum();
+    assert!(last < first, "loss did not fall: {losses:?}");
+    assert!(e1 <= e0 * 1.05, "depth error grew: {e0} → {e1}");
+}
+
+#[test]
+fn a_few_photometric_steps_lower_the_photometric_loss_and_do_not_raise_the_depth_error() {
+    let (losses, e0, e1) = adapt_small_scene(Supervision::Photometric, Some("photometric"));
+    eprintln!("photometric {losses:?}; depth error {e0} → {e1}");
+    let first: f64 = losses[..4].iter().sum();
+    let last: f64 = losses[8..].iter().sum();
+    assert!(last < first, "photometric loss did not fall: {losses:?}");
+    assert!(e1 <= e0 * 1.05, "depth error grew: {e0} → {e1}");
 }
