@@ -189,7 +189,8 @@ fn main() -> Result<(), Error> {
             other => return Err(format!("unknown argument {other}").into()),
         }
     }
-    let cfg = FusionConfig::default();
+    // The paper's thresholds: what benches/numpy_fusion.py implements.
+    let cfg = FusionConfig::paper();
     let threads = rayon::current_num_threads();
     println!(
         "fusion of one reference view with {} sources (photometric + dynamic check + mean fusion + back-projection), median of {repeat}",

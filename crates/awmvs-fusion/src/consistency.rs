@@ -163,29 +163,66 @@ pub(crate) fn ref_point(k_inv: &DMat3, c: usize, r: usize, d: f64) -> DVec3 {
     ray * (d / ray.z)
 }
 
+/// The limits of one level of the dynamic check: a source agrees when the round trip lands
+/// within `reproj_px` pixels and `|d_reproj − d_ref| < rel_depth·d_ref + abs_depth`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LevelLimit {
+    /// Round-trip reprojection error allowed, pixels.
+    pub reproj_px: f64,
+    /// Depth error allowed as a fraction of the reference depth ([`DepthTolerance::Relative`]).
+    ///
+    /// [`DepthTolerance::Relative`]: crate::DepthTolerance::Relative
+    pub rel_depth: f64,
+    /// Depth error allowed in scene units ([`DepthTolerance::Spacing`]: a multiple of the
+    /// reference view's depth interval).
+    ///
+    /// [`DepthTolerance::Spacing`]: crate::DepthTolerance::Spacing
+    pub abs_depth: f64,
+}
+
+/// What the adaptive tolerances need to know about a reference view's hypothesis sweep (its
+/// `cams/` depth line). All `None` (the [`Default`]) gives the paper's fixed tolerances.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Sweep {
+    /// Spacing of the hypotheses, scene units ([`crate::DepthTolerance::Spacing`]).
+    pub depth_interval: Option<f64>,
+    /// Number of hypotheses ([`crate::PixelTolerance::Spacing`]).
+    pub planes: Option<usize>,
+}
+
 /// The per-level thresholds of the dynamic check.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Levels {
     min_level: u32,
-    /// `(reproj_error_px, rel_depth_error)` limits of each level, tightest first.
-    limits: Vec<(f64, f64)>,
+    /// Limits of each level, tightest first.
+    limits: Vec<LevelLimit>,
 }
 
 impl Levels {
-    /// The levels `cfg.min_level ..= cfg.max_level`: level `i` allows
-    /// `i·reproj_px_per_level` px and `i·rel_depth_per_level`.
-    pub fn from_config(cfg: &FusionConfig) -> Self {
+    /// The levels `cfg.min_level ..= cfg.max_level` for a reference view `width_px` wide swept
+    /// as `sweep` says: level `i` allows `i` times [`FusionConfig::reproj_px_per_level_for`]
+    /// pixels and `i` times [`FusionConfig::depth_tolerance_per_level`].
+    pub fn for_view(cfg: &FusionConfig, width_px: usize, sweep: Sweep) -> Self {
+        let (rel, abs) = cfg.depth_tolerance_per_level(sweep.depth_interval);
+        let px = cfg.reproj_px_per_level_for(width_px, sweep.planes);
         Self {
             min_level: cfg.min_level,
             limits: (cfg.min_level..=cfg.max_level)
                 .map(|i| {
-                    (
-                        f64::from(i) * cfg.reproj_px_per_level,
-                        f64::from(i) * cfg.rel_depth_per_level,
-                    )
+                    let i = f64::from(i);
+                    LevelLimit {
+                        reproj_px: i * px,
+                        rel_depth: i * rel,
+                        abs_depth: i * abs,
+                    }
                 })
                 .collect(),
         }
+    }
+
+    /// [`Self::for_view`] without sweep information (the paper's fixed tolerances).
+    pub fn from_config(cfg: &FusionConfig) -> Self {
+        Self::for_view(cfg, 0, Sweep::default())
     }
 
     pub fn range(&self) -> RangeInclusive<u32> {
@@ -200,8 +237,8 @@ impl Levels {
         self.limits.is_empty()
     }
 
-    /// The `(reproj_error_px, rel_depth_error)` limits of each level, tightest first.
-    pub fn limits(&self) -> &[(f64, f64)] {
+    /// The limits of each level, tightest first.
+    pub fn limits(&self) -> &[LevelLimit] {
         &self.limits
     }
 }
@@ -280,15 +317,27 @@ impl Consistency {
     }
 }
 
-/// Runs the dynamic consistency check of `reference` against `sources` with the levels of
-/// `cfg` (the photometric filter is not applied here: D²HC checks every pixel with a depth and
-/// intersects with the photometric mask afterwards, and uses the sources' unfiltered depths).
-///
-/// Parallel over rows; the result does not depend on the thread count.
+/// [`check_consistency_with_sweep`] without the reference view's sweep: the tolerances are
+/// the fixed ones (`reproj_px_per_level`, `rel_depth_per_level`) whatever
+/// `cfg.pixel_tolerance` and `cfg.depth_tolerance` say.
 pub fn check_consistency(
     reference: DepthView<'_>,
     sources: &[DepthView<'_>],
     cfg: &FusionConfig,
+) -> Result<Consistency, FusionError> {
+    check_consistency_with_sweep(reference, sources, cfg, Sweep::default())
+}
+
+/// Runs the dynamic consistency check of `reference` against `sources` with the levels of
+/// `cfg` for a reference view swept as `sweep` says ([`Levels::for_view`]) (the photometric filter is not applied here: D²HC checks every pixel with a depth and
+/// intersects with the photometric mask afterwards, and uses the sources' unfiltered depths).
+///
+/// Parallel over rows; the result does not depend on the thread count.
+pub fn check_consistency_with_sweep(
+    reference: DepthView<'_>,
+    sources: &[DepthView<'_>],
+    cfg: &FusionConfig,
+    sweep: Sweep,
 ) -> Result<Consistency, FusionError> {
     cfg.validate()?;
     if sources.len() > MAX_SOURCES_LIMIT {
@@ -298,9 +347,9 @@ pub fn check_consistency(
             max: MAX_SOURCES_LIMIT,
         });
     }
-    let levels = Levels::from_config(cfg);
-    let nl = levels.len();
     let (w, h) = reference.depth.dims();
+    let levels = Levels::for_view(cfg, w, sweep);
+    let nl = levels.len();
     let pairs: Vec<(PairGeometry, &DepthMap)> = sources
         .iter()
         .map(|s| (PairGeometry::new(reference.camera, s.camera), s.depth))
@@ -341,15 +390,24 @@ pub fn check_consistency(
 struct RowLimits {
     /// Squared pixel limits, so the kernel needs no square root.
     px2: Vec<f64>,
-    /// Relative limits; the kernel tests `|d_reproj − d_ref| < rel·d_ref` (no division).
+    /// Relative limits; the kernel tests `|d_reproj − d_ref| < rel·d_ref + abs` (no division).
     rel: Vec<f64>,
+    /// Absolute limits, scene units. With a relative tolerance they are all 0, and
+    /// `rel·d_ref + 0` is `rel·d_ref` exactly, so the paper's masks are bit for bit those of
+    /// the relative-only kernel.
+    abs: Vec<f64>,
 }
 
 impl RowLimits {
     fn new(levels: &Levels) -> Self {
         Self {
-            px2: levels.limits().iter().map(|&(p, _)| p * p).collect(),
-            rel: levels.limits().iter().map(|&(_, r)| r).collect(),
+            px2: levels
+                .limits()
+                .iter()
+                .map(|l| l.reproj_px * l.reproj_px)
+                .collect(),
+            rel: levels.limits().iter().map(|l| l.rel_depth).collect(),
+            abs: levels.limits().iter().map(|l| l.abs_depth).collect(),
         }
     }
 }
@@ -439,11 +497,11 @@ fn check_row(
         // Level by level over the row (vectorises): how many levels each source fails. NaN
         // (a failed sample) fails every comparison.
         sc.fails.iter_mut().for_each(|f| *f = 0);
-        for (&p2, &rl) in limits.px2.iter().zip(&limits.rel) {
+        for ((&p2, &rl), &al) in limits.px2.iter().zip(&limits.rel).zip(&limits.abs) {
             for (((f, &dist2), &err), &d) in
                 sc.fails.iter_mut().zip(&sc.dist2).zip(&sc.err).zip(&sc.d)
             {
-                *f += u32::from(!((dist2 < p2) & (err < rl * d)));
+                *f += u32::from(!((dist2 < p2) & (err < rl * d + al)));
             }
         }
         for j in 0..n {

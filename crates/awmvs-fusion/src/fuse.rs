@@ -2,8 +2,9 @@
 //! colours, and the per-view report.
 
 use crate::FusionError;
+use crate::config::{DepthTolerance, PixelTolerance};
 use crate::config::{FusionConfig, FusionMethod, MAX_SOURCES_LIMIT};
-use crate::consistency::{DepthView, check_consistency};
+use crate::consistency::{DepthView, Sweep, check_consistency_with_sweep};
 use crate::visibility::{PASSES, visibility_pass};
 use awmvs_core::{Camera, DVec2, DepthMap, Grid, RgbImage};
 use awmvs_io::PointCloud;
@@ -45,6 +46,18 @@ pub struct FusionView {
     pub image: Option<RgbImage>,
     /// Candidate source view ids, best first (the `pair.txt` order).
     pub sources: Vec<usize>,
+    /// Spacing of the depth hypotheses the depth map was swept over, scene units (the interval
+    /// of its `cams/` depth line); what [`DepthTolerance::Spacing`] scales. `None`: unknown,
+    /// the relative tolerance is used.
+    ///
+    /// [`DepthTolerance::Spacing`]: crate::DepthTolerance::Spacing
+    pub depth_interval: Option<f64>,
+    /// Number of hypotheses the depth map was swept over (its `cams/` depth line); what
+    /// [`PixelTolerance::Spacing`] divides the width by. `None`: unknown, the fixed
+    /// `reproj_px_per_level` is used.
+    ///
+    /// [`PixelTolerance::Spacing`]: crate::PixelTolerance::Spacing
+    pub depth_planes: Option<usize>,
 }
 
 impl FusionView {
@@ -348,7 +361,26 @@ pub fn fuse_view(
         });
     }
     let src: Vec<DepthView<'_>> = sources.iter().map(|s| s.depth_view()).collect();
-    let cons = check_consistency(view.depth_view(), &src, cfg)?;
+    let usable_interval = view.depth_interval.filter(|iv| iv.is_finite() && *iv > 0.0);
+    let mut notes = Vec::new();
+    if cfg.depth_tolerance == DepthTolerance::Spacing && usable_interval.is_none() {
+        notes.push(format!(
+            "no usable depth interval (its cam.txt depth line gives none): the relative depth tolerance rel_depth_per_level = {} is used instead of {} spacings",
+            cfg.rel_depth_per_level, cfg.spacing_per_level
+        ));
+    }
+    let planes = view.depth_planes.filter(|&n| n > 0);
+    if cfg.pixel_tolerance == PixelTolerance::Spacing && planes.is_none() {
+        notes.push(format!(
+            "no plane count (its cam.txt depth line gives none): the fixed reproj_px_per_level = {} px is used",
+            cfg.reproj_px_per_level
+        ));
+    }
+    let sweep = Sweep {
+        depth_interval: usable_interval,
+        planes,
+    };
+    let cons = check_consistency_with_sweep(view.depth_view(), &src, cfg, sweep)?;
     let (mask, e) = emit(view, cfg.stride, with_colors, |c, r| {
         let d = *view.depth.at(c, r);
         if !DepthMap::is_valid_depth(d) {
@@ -365,7 +397,7 @@ pub fn fuse_view(
             (m, None)
         }
     });
-    Ok(finish(view, sources, mask, e, Vec::new()))
+    Ok(finish(view, sources, mask, e, notes))
 }
 
 /// Per view: the source views used, and notes about what was skipped.

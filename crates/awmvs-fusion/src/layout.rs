@@ -6,8 +6,8 @@ use crate::config::{FusionConfig, PlyEncoding};
 use crate::fuse::{FusionResult, FusionView, MASK_FINAL, MASK_GEO, MASK_PHOTO};
 use awmvs_core::Grid;
 use awmvs_io::{
-    CamFormat, PlyFormat, PredictionFolder, read_cam, read_depth_pfm, read_pair, read_rgb8,
-    write_atomic, write_ply, write_png_gray8,
+    CamFormat, DepthLine, PlyFormat, PredictionFolder, read_cam, read_depth_pfm, read_pair,
+    read_rgb8, write_atomic, write_ply, write_png_gray8,
 };
 use rayon::prelude::*;
 use std::path::Path;
@@ -49,7 +49,13 @@ fn load_view(
             ),
         });
     }
-    let camera = read_cam(&cpath, CamFormat::Mvsnet)?.camera;
+    let cam = read_cam(&cpath, CamFormat::Mvsnet)?;
+    let camera = cam.camera;
+    let depth_interval = depth_interval(&cam.depth);
+    let depth_planes = match cam.depth {
+        DepthLine::Full { num, .. } if num >= 2 => Some(num),
+        _ => None,
+    };
     let qpath = out.confidence(id);
     let confidence = if qpath.is_file() {
         let conf = read_depth_pfm(&qpath)?;
@@ -79,7 +85,32 @@ fn load_view(
         confidence,
         image,
         sources,
+        depth_interval,
+        depth_planes,
     })
+}
+
+/// The hypothesis spacing of a cam.txt depth line (what `awmvs predict` writes: the mean
+/// spacing of the planes swept, `(max − min) / (num − 1)`); `None` when the line does not
+/// give one or it is not a positive number.
+pub fn depth_interval(line: &DepthLine) -> Option<f64> {
+    let iv = match *line {
+        DepthLine::MinInterval { interval, .. } => interval,
+        DepthLine::Full {
+            min,
+            interval,
+            num,
+            max,
+        } => {
+            if num >= 2 && max > min {
+                (max - min) / (num - 1) as f64
+            } else {
+                interval
+            }
+        }
+        DepthLine::MinMax { .. } => return None,
+    };
+    (iv.is_finite() && iv > 0.0).then_some(iv)
 }
 
 /// Reads every view of `out` (see the crate docs for the layout): the views are the ids of

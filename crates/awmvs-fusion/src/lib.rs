@@ -5,8 +5,11 @@
 //!    AWMVS paper);
 //! 2. **dynamic geometric consistency** ([`check_consistency`]): round trip each pixel through
 //!    each source view; at level `i` (2..=10) a source agrees when the reprojection error is
-//!    `< i/4` px and the relative depth error `< i/1300`; keep the pixel if at some level `i`
-//!    at least `i` sources agree;
+//!    `< i·max(1/4, 0.08·width/planes)` px and the depth error `< i·0.54` of the view's
+//!    hypothesis spacing (the default, [`FusionConfig::adaptive`]; the paper's `< i/4` px and
+//!    `< i/1300` relative error with [`FusionConfig::paper`], which the adaptive rule
+//!    reproduces on DTU at 1600x1200 over 512 planes); keep the pixel if at some level `i` at
+//!    least `i` sources agree;
 //! 3. **mean fusion**: average the reference depth with the reprojected depths of the sources
 //!    that agree at the loosest level, back-project with the reference camera, colour from the
 //!    reference image.
@@ -50,8 +53,14 @@ pub mod fuse;
 pub mod layout;
 pub mod visibility;
 
-pub use config::{FusionConfig, FusionMethod, PlyEncoding, VisibilityConfig};
-pub use consistency::{Consistency, DepthView, PairGeometry, RoundTrip, check_consistency};
+pub use config::{
+    DepthTolerance, FusionConfig, FusionMethod, FusionPreset, PixelTolerance, PlyEncoding,
+    VisibilityConfig,
+};
+pub use consistency::{
+    Consistency, DepthView, LevelLimit, Levels, PairGeometry, RoundTrip, Sweep, check_consistency,
+    check_consistency_with_sweep,
+};
 pub use error::FusionError;
 pub use fuse::{
     FusionResult, FusionView, MASK_FINAL, MASK_GEO, MASK_PHOTO, MASK_VALID, NUM_VIEWS_PROPERTY,

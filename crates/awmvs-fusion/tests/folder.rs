@@ -12,6 +12,14 @@ use awmvs_io::{
 use common::*;
 use std::path::Path;
 
+/// The depth line of every view's cam.txt: 192 planes at 0.01 from 1.
+const SWEEP_LINE: DepthLine = DepthLine::Full {
+    min: 1.0,
+    interval: 0.01,
+    num: 192,
+    max: 2.91,
+};
+
 /// Writes `views` in the layout `awmvs fuse` reads.
 fn write_folder(out: &Path, views: &[FusionView], confidence: bool, images: bool) {
     for v in views {
@@ -24,10 +32,7 @@ fn write_folder(out: &Path, views: &[FusionView], confidence: bool, images: bool
         }
         let cam = MvsCam {
             camera: v.camera,
-            depth: DepthLine::MinInterval {
-                min: 1.0,
-                interval: 0.01,
-            },
+            depth: SWEEP_LINE,
         };
         write_cam(&PredictionFolder::new(out).cam(v.id), &cam).unwrap();
     }
@@ -55,6 +60,17 @@ fn folder_round_trip_writes_cloud_masks_and_config() {
     let out = dir.path();
     write_folder(out, &views, true, true);
     let loaded = load_views(out).unwrap();
+    // The sweep comes from the cam files: (2.91 − 1) / 191 and 192 planes.
+    let interval = awmvs_fusion::layout::depth_interval(&SWEEP_LINE);
+    assert!((interval.unwrap() - 0.01).abs() < 1e-12, "{interval:?}");
+    let views: Vec<FusionView> = views
+        .into_iter()
+        .map(|v| FusionView {
+            depth_interval: interval,
+            depth_planes: Some(192),
+            ..v
+        })
+        .collect();
     assert_eq!(loaded.views, views, "the folder reads back exactly");
     assert!(loaded.notes.is_empty(), "{:?}", loaded.notes);
     let cfg = FusionConfig::default();

@@ -45,7 +45,7 @@ fn mean_footprint(r: &FusionResult, views: &[FusionView]) -> f64 {
 fn gt_depths_fuse_onto_the_gt_surface() {
     let s = scene(3, 6, 160, 128);
     let views = gt_views(&s);
-    let cfg = FusionConfig::default();
+    let cfg = FusionConfig::paper();
     let r = fuse(&views, &cfg);
     let kept = kept_fraction(&r);
     let mut errs = ray_errors(&r, &s.cameras, &s.depths);
@@ -107,7 +107,7 @@ fn visibility_fusion_of_gt_depths_lies_on_the_gt_surface() {
     let views = gt_views(&s);
     let cfg = FusionConfig {
         method: FusionMethod::Visibility,
-        ..FusionConfig::default()
+        ..FusionConfig::paper()
     };
     let r = fuse(&views, &cfg);
     let kept = kept_fraction(&r);
@@ -147,7 +147,7 @@ fn geo_fraction(r: &FusionResult, view: usize) -> f64 {
 fn a_scaled_depth_map_is_rejected() {
     let s = scene(3, 6, 160, 128);
     let mut views = gt_views(&s);
-    let cfg = FusionConfig::default();
+    let cfg = FusionConfig::paper();
     let clean = fuse(&views, &cfg);
     let bad = 2;
     views[bad].depth = views[bad].depth.map(|&d| d * 1.05);
@@ -181,7 +181,7 @@ fn a_scaled_depth_map_is_rejected() {
 fn a_noisy_region_is_rejected() {
     let s = scene(3, 6, 160, 128);
     let mut views = gt_views(&s);
-    let cfg = FusionConfig::default();
+    let cfg = FusionConfig::paper();
     let bad = 3;
     let (x0, x1, y0, y1) = (40, 120, 30, 90);
     let mut state = 0x2545_f491_4f6c_dd1du64;
@@ -249,7 +249,7 @@ fn result_does_not_depend_on_the_thread_count() {
                 min_source_views: 2,
                 ..Default::default()
             },
-            ..FusionConfig::default()
+            ..FusionConfig::paper()
         };
         let a = fuse(&views, &cfg);
         let pool = rayon::ThreadPoolBuilder::new()
@@ -279,7 +279,7 @@ fn views_of_different_sizes_are_handled_per_view() {
         views[v].confidence = Some(Grid::filled(w, h, 1.0));
         // Keep the full-size image: colours are looked up by scaled coordinates (and noted).
     }
-    let r = fuse(&views, &FusionConfig::default());
+    let r = fuse(&views, &FusionConfig::paper());
     let mut rel: Vec<f64> = ray_errors(&r, &cams, &depths)
         .into_iter()
         .map(|e| e.1)
@@ -334,7 +334,7 @@ fn batched_kernel_matches_the_textbook_check() {
             })
         })
         .collect();
-    let cfg = FusionConfig::default();
+    let cfg = FusionConfig::paper();
     for reference in 0..5 {
         let srcs: Vec<usize> = (0..5).filter(|&v| v != reference).collect();
         let dv = |v: usize| DepthView {

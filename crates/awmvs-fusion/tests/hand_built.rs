@@ -108,7 +108,7 @@ fn check_counts(e: f64, cfg: &FusionConfig, reference: usize) -> (usize, usize) 
 
 #[test]
 fn counts_per_level_match_the_closed_form() {
-    let cfg = FusionConfig::default();
+    let cfg = FusionConfig::paper();
     // e = 0.0005: view 2 agrees with view 0 at every level (0.2 px, 0.05 %).
     // e = 0.002: 0.80 px and 0.2 % -> accepted from level 4 (1.0 px; 4/1300 = 0.31 %), the
     //            pixel distance being the binding limit; rejected at levels 2 and 3.
@@ -129,7 +129,7 @@ fn counts_per_level_match_the_closed_form() {
 /// sources are inside (source 1 at u = 50, source 2 at u = 550).
 #[test]
 fn spelled_out_counts_for_one_pixel() {
-    let cfg = FusionConfig::default();
+    let cfg = FusionConfig::paper();
     let table: [(f64, [u8; 9], bool); 4] = [
         (0.0005, [2, 2, 2, 2, 2, 2, 2, 2, 2], true),
         (0.002, [1, 1, 2, 2, 2, 2, 2, 2, 2], false),
@@ -156,7 +156,7 @@ fn spelled_out_counts_for_one_pixel() {
 fn the_count_rule_follows_the_levels() {
     let loose = FusionConfig {
         min_level: 1,
-        ..FusionConfig::default()
+        ..FusionConfig::paper()
     };
     for reference in 0..3 {
         let (compared, passing) = check_counts(0.002, &loose, reference);
@@ -195,9 +195,11 @@ fn mean_fusion_averages_the_consistent_depths() {
             confidence: Some(Grid::filled(W, H, 0.9)),
             image: None,
             sources: (0..3).filter(|&s| s != i).collect(),
+            depth_interval: None,
+            depth_planes: None,
         })
         .collect();
-    let out = fuse_view(&fv[0], &[&fv[1], &fv[2]], &FusionConfig::default(), false).unwrap();
+    let out = fuse_view(&fv[0], &[&fv[1], &fv[2]], &FusionConfig::paper(), false).unwrap();
     let want = (Z + Z + Z * (1.0 + e)) / 3.0;
     let kept: Vec<(usize, usize)> = (0..H)
         .flat_map(|r| (0..W).map(move |c| (c, r)))

@@ -33,6 +33,8 @@ pub fn gt_views(s: &SynthScene) -> Vec<FusionView> {
                 confidence: Some(Grid::filled(w, h, 1.0)),
                 image: Some(s.images[i].clone()),
                 sources: s.pairs[i].iter().map(|&(j, _)| j).collect(),
+                depth_interval: None,
+                depth_planes: None,
             }
         })
         .collect()
