@@ -1,7 +1,9 @@
 //! `awmvs fuse`: filter the predicted depth maps and fuse them into one point cloud.
 
 use anyhow::{Context, Result};
-use awmvs_fusion::{FusionConfig, FusionMethod, PlyEncoding};
+use awmvs_fusion::{
+    DepthTolerance, FusionConfig, FusionMethod, FusionPreset, PixelTolerance, PlyEncoding,
+};
 use awmvs_io::PredictionFolder;
 use std::path::{Path, PathBuf};
 
@@ -22,6 +24,11 @@ pub struct Args {
     /// override it. OUT/fusion.toml of an earlier run is such a file.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Named defaults: `adaptive` (default: tolerances in hypothesis spacings and pixels per
+    /// plane, read from OUT/cams/; equal to the paper's on DTU at 1600x1200 with 512 planes) or
+    /// `paper` (D²HC's fixed 0.25 px and 1/1300 per level). In a --config file: `preset = "paper"`.
+    #[arg(long, value_enum, conflicts_with = "config")]
+    pub preset: Option<PresetName>,
     /// Photometric filter: keep pixels with confidence >= this (default 0.25).
     #[arg(long)]
     pub conf_threshold: Option<f32>,
@@ -37,10 +44,12 @@ pub struct Args {
     /// Dynamic check: loosest level (default 10).
     #[arg(long)]
     pub max_level: Option<u32>,
-    /// Dynamic check: reprojection error allowed per level, pixels (default 0.25).
+    /// Dynamic check: a fixed reprojection error allowed per level, pixels (the paper's 0.25;
+    /// sets the pixel tolerance to fixed).
     #[arg(long)]
     pub reproj_px_per_level: Option<f64>,
-    /// Dynamic check: relative depth error allowed per level (default 1/1300).
+    /// Dynamic check: a fixed relative depth error allowed per level (the paper's 1/1300; sets
+    /// the depth tolerance to relative).
     #[arg(long)]
     pub rel_depth_per_level: Option<f64>,
     /// Visibility method: at least this many source views must agree (default 3).
@@ -58,6 +67,24 @@ pub struct Args {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PresetName {
+    /// Tolerances that follow the resolution and the plane count (default).
+    Adaptive,
+    /// The paper's (D²HC's) fixed thresholds.
+    Paper,
+}
+
+impl PresetName {
+    /// The fusion defaults of this preset.
+    pub fn config(self) -> FusionConfig {
+        FusionConfig::preset(match self {
+            PresetName::Adaptive => FusionPreset::Adaptive,
+            PresetName::Paper => FusionPreset::Paper,
+        })
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum MethodName {
     /// D²HC-RMVSNet dynamic geometric consistency + mean fusion.
     Dynamic,
@@ -70,7 +97,9 @@ impl Args {
     pub fn config(&self) -> Result<FusionConfig> {
         let mut cfg = match &self.config {
             Some(path) => load_config(path)?,
-            None => FusionConfig::default(),
+            None => self
+                .preset
+                .map_or_else(FusionConfig::default, PresetName::config),
         };
         if let Some(v) = self.conf_threshold {
             cfg.conf_threshold = v;
@@ -92,9 +121,11 @@ impl Args {
         }
         if let Some(v) = self.reproj_px_per_level {
             cfg.reproj_px_per_level = v;
+            cfg.pixel_tolerance = PixelTolerance::Fixed;
         }
         if let Some(v) = self.rel_depth_per_level {
             cfg.rel_depth_per_level = v;
+            cfg.depth_tolerance = DepthTolerance::Relative;
         }
         if let Some(v) = self.min_source_views {
             cfg.visibility.min_source_views = v;

@@ -19,6 +19,11 @@ pub struct Args {
     /// Photometric filter of the fusion: keep pixels with confidence >= this (default 0.25).
     #[arg(long)]
     pub conf_threshold: Option<f32>,
+    /// Fusion defaults: `adaptive` (default; tolerances that follow the resolution and the
+    /// plane count) or `paper` (D²HC's fixed 0.25 px and 1/1300 per level). With --config, put
+    /// `preset = "paper"` in its `[fusion]` table instead.
+    #[arg(long, value_enum, conflicts_with = "config")]
+    pub preset: Option<super::fuse::PresetName>,
     /// First fine-tune the network on the scene itself (`awmvs adapt`, into OUT/adapt; the
     /// config's `[adapt]` table and the flags below set it up), then predict with the result.
     #[arg(long)]
@@ -40,6 +45,9 @@ pub fn fuse_folder(out: &Path, cfg: &FusionConfig) -> Result<FusionResult> {
 
 pub fn run(args: Args) -> Result<()> {
     let mut file = args.predict.effective()?;
+    if let Some(p) = args.preset {
+        file.fusion = p.config();
+    }
     if let Some(v) = args.conf_threshold {
         file.fusion.conf_threshold = v;
     }

@@ -370,7 +370,7 @@ impl AblateConfig {
             reproj_px_per_level: 0.5,
             rel_depth_per_level: 0.01,
             write_masks: false,
-            ..FusionConfig::default()
+            ..FusionConfig::paper()
         };
         let fusion = overlay(&fusion_default, &e.fusion, "eval.fusion")?;
         fusion.validate().context("in eval.fusion")?;
