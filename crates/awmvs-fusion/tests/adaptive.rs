@@ -10,8 +10,9 @@
 //! more sources than the two there are; the spacing rule (0.54 spacings per level) accepts it
 //! at level 2 when `k < 1.08`.
 
-use awmvs_core::camera::mat3_from_rows;
-use awmvs_core::{Camera, DMat3, DVec3, DepthMap, Grid};
+mod common;
+
+use awmvs_core::{Camera, DepthMap, Grid};
 use awmvs_fusion::{
     DepthTolerance, DepthView, FusionConfig, FusionView, MASK_FINAL, MASK_GEO, Sweep,
     check_consistency, check_consistency_with_sweep, fuse_view,
@@ -31,12 +32,7 @@ const SWEEP: Sweep = Sweep {
 };
 
 fn camera(center_x: f64) -> Camera {
-    let k = mat3_from_rows([
-        [F, 0.0, (W as f64 - 1.0) / 2.0],
-        [0.0, F, (H as f64 - 1.0) / 2.0],
-        [0.0, 0.0, 1.0],
-    ]);
-    Camera::new(k, DMat3::IDENTITY, DVec3::new(-center_x, 0.0, 0.0)).unwrap()
+    common::sideways_camera(F, W, H, center_x)
 }
 
 /// The three views, view 2 off by `k` spacings, with the sweep's interval.

@@ -12,8 +12,9 @@
 //! `rel_depth_error = |d_s − d_r|/d_r`, and level `i` accepts the source iff both are below
 //! `i/4` and `i/1300`. The expected counts below come from this formula only.
 
-use awmvs_core::camera::mat3_from_rows;
-use awmvs_core::{Camera, DMat3, DVec3, DepthMap, Grid};
+mod common;
+
+use awmvs_core::{Camera, DVec3, DepthMap, Grid};
 use awmvs_fusion::{DepthView, FusionConfig, FusionView, MASK_FINAL, check_consistency, fuse_view};
 
 const F: f64 = 1000.0;
@@ -23,12 +24,7 @@ const Z: f64 = 5.0;
 const CENTERS: [f64; 3] = [0.0, 0.5, -2.0];
 
 fn camera(center_x: f64) -> Camera {
-    let k = mat3_from_rows([
-        [F, 0.0, (W as f64 - 1.0) / 2.0],
-        [0.0, F, (H as f64 - 1.0) / 2.0],
-        [0.0, 0.0, 1.0],
-    ]);
-    Camera::new(k, DMat3::IDENTITY, DVec3::new(-center_x, 0.0, 0.0)).unwrap()
+    common::sideways_camera(F, W, H, center_x)
 }
 
 fn depths(e: f64) -> [f64; 3] {

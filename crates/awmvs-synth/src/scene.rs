@@ -63,6 +63,15 @@ impl World {
         best
     }
 
+    /// Distance-like residual of `p` to the nearest surface of any object (0 on a surface;
+    /// see [`Shape::surface_residual`]).
+    pub fn surface_residual(&self, p: DVec3) -> f64 {
+        self.objects
+            .iter()
+            .map(|o| o.shape.surface_residual(p))
+            .fold(f64::INFINITY, f64::min)
+    }
+
     /// Whether the segment from `p` (on a surface with normal `n`) to the light is free.
     pub fn lit(&self, p: DVec3, n: DVec3) -> bool {
         self.lit_from(p, n, self.light)

@@ -237,11 +237,7 @@ fn worst_residual(cfg: &SynthConfig, s: &SynthScene) -> f64 {
                     continue;
                 }
                 let p = cam.back_project(DVec2::new(c as f64, r as f64), f64::from(d));
-                let res = world
-                    .objects
-                    .iter()
-                    .map(|o| o.shape.surface_residual(p))
-                    .fold(f64::INFINITY, f64::min);
+                let res = world.surface_residual(p);
                 worst = worst.max(res / (1.0 + p.length()));
             }
         }

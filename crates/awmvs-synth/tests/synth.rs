@@ -222,11 +222,7 @@ fn gt_points_lie_on_the_true_surfaces_and_are_seen() {
     let mut multi = 0;
     for p in &s.gt_points {
         let p = DVec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-        let res = world
-            .objects
-            .iter()
-            .map(|o| o.shape.surface_residual(p))
-            .fold(f64::INFINITY, f64::min);
+        let res = world.surface_residual(p);
         worst = worst.max(res / (1.0 + p.length()));
         let seen = (0..s.cameras.len())
             .filter(|&v| {

@@ -130,3 +130,19 @@ pub fn quantile(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
+
+/// A camera looking down +z with focal length `f` px, the principal point at the centre of a
+/// `w`x`h` image, its centre at `(center_x, 0, 0)` (a sideways rig).
+pub fn sideways_camera(f: f64, w: usize, h: usize, center_x: f64) -> Camera {
+    let k = awmvs_core::camera::mat3_from_rows([
+        [f, 0.0, (w as f64 - 1.0) / 2.0],
+        [0.0, f, (h as f64 - 1.0) / 2.0],
+        [0.0, 0.0, 1.0],
+    ]);
+    Camera::new(
+        k,
+        awmvs_core::DMat3::IDENTITY,
+        DVec3::new(-center_x, 0.0, 0.0),
+    )
+    .expect("a valid camera")
+}
