@@ -311,12 +311,12 @@ pub fn write_pseudo_labels(
         let (w, h) = label.dims();
         let n = label.data().iter().filter(|d| **d > 0.0).count();
         kept.push((v.id, n as f64 / (w * h).max(1) as f64));
-        let [image, _] = folder.image_candidates(v.id);
-        let image = if image.is_file() {
-            image
-        } else {
-            folder.image(v.id)
-        };
+        // The image file the prediction wrote (`.png`, else `.jpg`).
+        let image = folder
+            .image_candidates(v.id)
+            .into_iter()
+            .find(|p| p.is_file())
+            .unwrap_or_else(|| folder.image(v.id));
         let ext = image.extension().and_then(|e| e.to_str()).unwrap_or("png");
         copy_atomic(&image, &mvsnet_image_path(out, v.id, ext))?;
         copy_atomic(&folder.cam(v.id), &mvsnet_cam_path(out, v.id))?;
@@ -455,10 +455,11 @@ pub fn adapt_scene(
     }
 
     // 3. Fine-tune on the labelled scene.
-    let dims = PredictionFolder::new(&predicted)
+    let folder = PredictionFolder::new(&predicted);
+    let dims = folder
         .ids()?
         .first()
-        .map(|&id| awmvs_io::pfm_dims(&PredictionFolder::new(&predicted).depth(id)))
+        .map(|&id| awmvs_io::pfm_dims(&folder.depth(id)))
         .transpose()?
         .ok_or_else(|| scene_error(&root, "the label prediction wrote no depth map".into()))?;
     let cfg = train_config(pipeline, adapt, &labels, kept.len(), dims, run.device);
