@@ -43,6 +43,7 @@ enum Command {
     Adapt(commands::adapt::Args),
     Bench(commands::bench::Args),
     Train(commands::train::Args),
+    AverageWeights(commands::average_weights::Args),
     Ablate(commands::ablate::Args),
     #[cfg(feature = "viz")]
     Viz(commands::viz::Args),
@@ -79,6 +80,7 @@ fn main() -> std::process::ExitCode {
         Command::Adapt(args) => commands::adapt::run(args),
         Command::Bench(args) => commands::bench::run(args),
         Command::Train(args) => commands::train::run(args),
+        Command::AverageWeights(args) => commands::average_weights::run(args),
         Command::Ablate(args) => commands::ablate::run(args),
         #[cfg(feature = "viz")]
         Command::Viz(args) => commands::viz::run(args),

@@ -248,6 +248,20 @@ pub fn canonical_safetensors(bytes: &[u8]) -> Result<Vec<u8>, String> {
             other => other,
         }
     }
+    let (header, data) = split_safetensors(bytes)?;
+    let mut text = serde_json::to_vec(&sorted(header)).map_err(|e| e.to_string())?;
+    while text.len() % 8 != 0 {
+        text.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + text.len() + data.len());
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(&text);
+    out.extend_from_slice(data);
+    Ok(out)
+}
+
+/// The header (parsed JSON) and the tensor bytes of a safetensors file.
+fn split_safetensors(bytes: &[u8]) -> Result<(serde_json::Value, &[u8]), String> {
     let len_bytes: [u8; 8] = bytes
         .get(..8)
         .and_then(|b| b.try_into().ok())
@@ -258,15 +272,98 @@ pub fn canonical_safetensors(bytes: &[u8]) -> Result<Vec<u8>, String> {
         .checked_add(header_len)
         .filter(|&e| e <= bytes.len())
         .ok_or("safetensors header runs past the end of the data")?;
-    let header: serde_json::Value = serde_json::from_slice(&bytes[8..end])
+    let header = serde_json::from_slice(&bytes[8..end])
         .map_err(|e| format!("safetensors header is not JSON: {e}"))?;
-    let mut text = serde_json::to_vec(&sorted(header)).map_err(|e| e.to_string())?;
-    while text.len() % 8 != 0 {
-        text.push(b' ');
+    Ok((header, &bytes[end..]))
+}
+
+/// The element-wise mean of safetensors files that hold the same tensors (names, dtypes,
+/// shapes and offsets; `__metadata__` may differ): every `F32` tensor is averaged in f64 and
+/// rounded once to f32; any other dtype must be equal in every file. The result has the first
+/// file's header, so it loads wherever that file does.
+///
+/// This is checkpoint averaging (the weights of the last few checkpoints of a run, as
+/// fairseq's `average_checkpoints.py` does): it smooths the step-to-step noise of the last
+/// updates without another pass over the data.
+pub fn average_safetensors(files: &[&[u8]]) -> Result<Vec<u8>, String> {
+    let first = *files.first().ok_or("no files to average")?;
+    let (header, first_data) = split_safetensors(first)?;
+    let tensors = |h: &serde_json::Value| {
+        h.as_object().map(|m| {
+            m.iter()
+                .filter(|(k, _)| k.as_str() != "__metadata__")
+                .map(|(k, v)| (k.clone(), v.clone()))
+                .collect::<std::collections::BTreeMap<_, _>>()
+        })
+    };
+    let layout = tensors(&header).ok_or("safetensors header is not a JSON object")?;
+    let mut datas = vec![first_data];
+    for (i, bytes) in files.iter().enumerate().skip(1) {
+        let (h, data) = split_safetensors(bytes).map_err(|e| format!("file {}: {e}", i + 1))?;
+        let other =
+            tensors(&h).ok_or_else(|| format!("file {}: header is not an object", i + 1))?;
+        if other != layout {
+            let differ = layout
+                .keys()
+                .chain(other.keys())
+                .find(|k| layout.get(*k) != other.get(*k))
+                .cloned()
+                .unwrap_or_default();
+            return Err(format!(
+                "file {} holds other tensors than file 1 (first difference: `{differ}`): \
+                 only checkpoints of the same network can be averaged",
+                i + 1
+            ));
+        }
+        if data.len() != first_data.len() {
+            return Err(format!("file {}: tensor data of another length", i + 1));
+        }
+        datas.push(data);
     }
-    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - end);
-    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
-    out.extend_from_slice(&text);
-    out.extend_from_slice(&bytes[end..]);
+    let mut out_data = first_data.to_vec();
+    for (name, info) in &layout {
+        let range = info
+            .get("data_offsets")
+            .and_then(|o| o.as_array())
+            .and_then(|o| Some((o.first()?.as_u64()?, o.get(1)?.as_u64()?)))
+            .and_then(|(a, b)| Some(usize::try_from(a).ok()?..usize::try_from(b).ok()?))
+            .filter(|r| r.start <= r.end && r.end <= first_data.len())
+            .ok_or_else(|| format!("tensor `{name}`: bad data_offsets"))?;
+        match info.get("dtype").and_then(|d| d.as_str()) {
+            Some("F32") => {
+                if range.len() % 4 != 0 {
+                    return Err(format!(
+                        "tensor `{name}`: F32 data not a multiple of 4 bytes"
+                    ));
+                }
+                let n = files.len() as f64;
+                for at in range.step_by(4) {
+                    let sum: f64 = datas
+                        .iter()
+                        .map(|d| {
+                            let b = [d[at], d[at + 1], d[at + 2], d[at + 3]];
+                            f64::from(f32::from_le_bytes(b))
+                        })
+                        .sum();
+                    out_data[at..at + 4].copy_from_slice(&((sum / n) as f32).to_le_bytes());
+                }
+            }
+            dtype => {
+                if datas
+                    .iter()
+                    .any(|d| d[range.clone()] != first_data[range.clone()])
+                {
+                    return Err(format!(
+                        "tensor `{name}` ({}) differs between the files and is not F32, \
+                         so it cannot be averaged",
+                        dtype.unwrap_or("no dtype")
+                    ));
+                }
+            }
+        }
+    }
+    let data_start = first.len() - first_data.len();
+    let mut out = first[..data_start].to_vec();
+    out.extend_from_slice(&out_data);
     Ok(out)
 }

@@ -27,6 +27,7 @@ pub mod photometric;
 pub mod plane_sweep;
 pub mod predict;
 pub mod streaming;
+pub mod sweep;
 pub mod train;
 pub mod warp;
 
@@ -36,9 +37,10 @@ pub use cost::CostMode;
 pub use device::{DeviceKind, device};
 pub use error::NetError;
 pub use feature_cache::FeatureCache;
-pub use model::{AwmvsNet, InferOutput, NetConfig, TrainOutput};
+pub use model::{AwmvsNet, NetConfig, TrainOutput};
 pub use offset_head::{OffsetRange, bound_offset};
 pub use streaming::Streaming;
+pub use sweep::InferOutput;
 
 /// Re-exported so that callers use the same burn as this crate.
 pub use burn;

@@ -1,18 +1,19 @@
 //! The full network and its two forward modes over one set of weights:
 //! training (full probability and offset volumes, differentiable) and streaming inference
-//! (one pass over the slices, online softmax, memory independent of D; see [`crate::streaming`]).
+//! (one pass over the slices, memory independent of D; see [`crate::streaming`]). Both run the
+//! same slice loop, offset head and depth read-out ([`crate::sweep`]).
 
 use crate::NetError;
 use crate::batch::{BatchDims, MvsBatch};
-use crate::cost::{CostAccumulator, CostMode};
+use crate::cost::CostMode;
 use crate::drenet::{DreNet, FEATURE_CHANNELS};
 use crate::feature_cache::FeatureCache;
 use crate::gate::GateNet;
-use crate::hu_lstm::{HuLstm, HuLstmState};
-use crate::offset_head::{OffsetHead, OffsetRange, bound_offset};
+use crate::hu_lstm::HuLstm;
+use crate::offset_head::{OffsetHead, OffsetRange};
 use crate::streaming::Streaming;
-use crate::warp::WarpGeometry;
-use awmvs_core::{Camera, DepthSampling};
+use crate::sweep::{InferOutput, Sweep, SweepLayers, SweepPass};
+use awmvs_core::DepthSampling;
 use burn::module::Module;
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
@@ -101,28 +102,6 @@ pub struct TrainOutput {
     pub expectation: Tensor<3>,
 }
 
-/// Depth maps from streaming inference.
-#[derive(Debug, Clone)]
-pub struct InferOutput {
-    /// `[B, H, W]` depth at the mode plus its offset.
-    pub depth: Tensor<3>,
-    /// `[B, H, W]` probability of the mode.
-    pub confidence: Tensor<3>,
-    /// `[B, H, W]` soft-argmin expectation.
-    pub expectation: Tensor<3>,
-}
-
-/// Per-sample state shared by all slices: features and warp coefficients, computed once.
-pub(crate) struct Sweep {
-    pub(crate) dims: BatchDims,
-    /// `[B, 32, H, W]`
-    reference: Tensor<4>,
-    /// One `[B, 32, H, W]` map per source view.
-    sources: Vec<Tensor<4>>,
-    /// One geometry (B pairs: each item's reference and that source) per source view.
-    geometry: Vec<WarpGeometry>,
-}
-
 impl AwmvsNet {
     /// A randomly initialised network (PyTorch's default init laws).
     pub fn new(config: NetConfig, device: &Device) -> Result<Self, NetError> {
@@ -143,83 +122,17 @@ impl AwmvsNet {
             + self.cost_regularization.num_params()
     }
 
-    /// Features and warp geometry of a batch.
-    ///
-    /// `per_view` runs DRENet one view at a time (lower peak memory at inference); otherwise
-    /// all `B·V` images go through in one call.
-    pub(crate) fn prepare(&self, batch: &MvsBatch, per_view: bool) -> Result<Sweep, NetError> {
-        self.prepare_cached(batch, per_view, None)
-    }
-
-    /// [`prepare`](Self::prepare), taking each view's features from `cache` when it has them
-    /// (per view only; the cache returns exactly what DRENet computed).
-    pub(crate) fn prepare_cached(
-        &self,
-        batch: &MvsBatch,
-        per_view: bool,
-        mut cache: Option<&mut FeatureCache>,
-    ) -> Result<Sweep, NetError> {
-        let dims = batch.dims()?;
-        let BatchDims {
-            batch: b,
-            views: v,
-            height: h,
-            width: w,
-            ..
-        } = dims;
-        let c = FEATURE_CHANNELS;
-        let device = batch.images.device();
-        let view =
-            |t: &Tensor<5>, i: usize, ch: usize| t.clone().narrow(1, i, 1).reshape([b, ch, h, w]);
-        let mut feats: Vec<Tensor<4>> = if per_view {
-            (0..v)
-                .map(|i| {
-                    let image = view(&batch.images, i, 3);
-                    match cache.as_deref_mut() {
-                        Some(c) => c.get_or_compute(image, |x| self.feature.forward(x)),
-                        None => self.feature.forward(image),
-                    }
-                })
-                .collect()
-        } else {
-            let all = self
-                .feature
-                .forward(batch.images.clone().reshape([b * v, 3, h, w]))
-                .reshape([b, v, c, h, w]);
-            (0..v).map(|i| view(&all, i, c)).collect()
-        };
-        let sources = feats.split_off(1);
-        let reference = feats.swap_remove(0);
-        let geometry = (1..v)
-            .map(|i| {
-                let pairs: Vec<(&Camera, &Camera)> = batch
-                    .cameras
-                    .iter()
-                    .map(|cams| (&cams[0], &cams[i]))
-                    .collect();
-                WarpGeometry::new(&pairs, h, w, &device)
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        Ok(Sweep {
-            dims,
-            reference,
-            sources,
-            geometry,
-        })
-    }
-
-    /// The cost of slice `d` (before negation), adding one source view at a time.
-    ///
-    /// # Shapes
-    /// `depths [B, D]` → `[B, 32, H, W]`
-    pub(crate) fn slice_cost(&self, sweep: &Sweep, depths: &Tensor<2>, d: usize) -> Tensor<4> {
-        let depth = depths.clone().narrow(1, d, 1).reshape([sweep.dims.batch]);
-        let mut acc =
-            CostAccumulator::new(self.config.cost, &self.gatenet, sweep.reference.clone());
-        for (src, geometry) in sweep.sources.iter().zip(&sweep.geometry) {
-            acc.add(geometry.warp(src.clone(), depth.clone()));
+    /// The layers a [`SweepPass`] runs, with this network's options.
+    fn layers(&self) -> SweepLayers<'_> {
+        SweepLayers {
+            gatenet: &self.gatenet,
+            cost_regularization: &self.cost_regularization,
+            cost: self.config.cost,
+            offset: self
+                .config
+                .use_offset
+                .then_some((&self.offset_head, self.config.offset_range)),
         }
-        acc.finish()
     }
 
     /// Training mode: logits, probabilities and offsets of all slices, with the tape kept over D.
@@ -230,7 +143,7 @@ impl AwmvsNet {
     /// # Shapes
     /// see [`TrainOutput`]; `B, D, H, W` from the batch
     pub fn forward_train(&self, batch: &MvsBatch) -> Result<TrainOutput, NetError> {
-        let sweep = self.prepare(batch, false)?;
+        let sweep = Sweep::prepare(&self.feature, batch, false, None)?;
         let BatchDims {
             batch: b,
             depths: num_d,
@@ -238,44 +151,30 @@ impl AwmvsNet {
             width: w,
             ..
         } = sweep.dims;
-        let device = batch.images.device();
-        let mut state = HuLstmState::zeros(b, h, w, &device);
+        let mut pass = SweepPass::new(self.layers(), sweep, &batch.hypotheses);
         let mut logits = Vec::with_capacity(num_d);
-        let mut states = Vec::with_capacity(num_d);
-        for d in 0..num_d {
-            let cost = self.slice_cost(&sweep, &batch.hypotheses.depths, d);
-            let (logit, h4) = self.cost_regularization.step(cost.neg(), &mut state);
-            logits.push(logit);
-            if self.config.use_offset {
-                states.push(h4);
-            }
+        let mut units = Vec::with_capacity(num_d);
+        while let Some(step) = pass.step() {
+            logits.extend(step.logit);
+            units.extend(step.offset_units);
         }
-        let logits = Tensor::cat(logits, 1);
+        let read = pass.finish()?;
+        let logits = Tensor::stack(logits, 1);
         let prob = softmax(logits.clone(), 1);
-        let offset_units = if self.config.use_offset {
-            let raw = self.offset_head.forward(Tensor::stack(states, 2));
-            bound_offset(raw, self.config.offset_range)
+        let offset_units = if units.is_empty() {
+            Tensor::zeros([b, num_d, h, w], &batch.images.device())
         } else {
-            Tensor::zeros([b, num_d, h, w], &device)
+            Tensor::stack(units, 1)
         };
-        let depths = batch.hypotheses.depths.clone();
-        let spacing = batch.hypotheses.spacing.clone();
-        let depth_vol = depths.clone().reshape([b, num_d, 1, 1]);
-        let refined =
-            offset_units.clone() * spacing.clone().reshape([b, num_d, 1, 1]) + depth_vol.clone();
-        let mode = prob.clone().argmax(1);
-        let depth = refined.gather(1, mode.clone()).reshape([b, h, w]);
-        let confidence = prob.clone().gather(1, mode).reshape([b, h, w]);
-        let expectation = (prob.clone() * depth_vol).sum_dim(1).reshape([b, h, w]);
         Ok(TrainOutput {
             logits,
             prob,
             offset_units,
-            depths,
-            spacing,
-            depth,
-            confidence,
-            expectation,
+            depths: batch.hypotheses.depths.clone(),
+            spacing: batch.hypotheses.spacing.clone(),
+            depth: read.depth,
+            confidence: read.confidence,
+            expectation: read.expectation,
         })
     }
 
@@ -292,7 +191,12 @@ impl AwmvsNet {
     /// [`infer_streaming`](Self::infer_streaming) one slice at a time: features and warp
     /// geometry are computed here, each [`Streaming::step`] then runs one slice.
     pub fn streaming<'a>(&'a self, batch: &'a MvsBatch) -> Result<Streaming<'a>, NetError> {
-        Streaming::new(self, batch, None)
+        let sweep = Sweep::prepare(&self.feature, batch, true, None)?;
+        Ok(Streaming::new(SweepPass::new(
+            self.layers(),
+            sweep,
+            &batch.hypotheses,
+        )))
     }
 
     /// [`streaming`](Self::streaming) with each view's DRENet features taken from `cache` when
@@ -303,6 +207,11 @@ impl AwmvsNet {
         batch: &'a MvsBatch,
         cache: &mut FeatureCache,
     ) -> Result<Streaming<'a>, NetError> {
-        Streaming::new(self, batch, Some(cache))
+        let sweep = Sweep::prepare(&self.feature, batch, true, Some(cache))?;
+        Ok(Streaming::new(SweepPass::new(
+            self.layers(),
+            sweep,
+            &batch.hypotheses,
+        )))
     }
 }

@@ -338,3 +338,47 @@ impl Pairs for AwmvsNet {
         ]
     }
 }
+
+#[test]
+fn averaged_checkpoints_hold_the_mean_of_every_weight_and_load() {
+    let device = Device::flex();
+    let dir = tempfile::tempdir().unwrap();
+    let paths: Vec<_> = (0..3)
+        .map(|i| dir.path().join(format!("n{i}.safetensors")))
+        .collect();
+    for (seed, p) in (10..).zip(&paths) {
+        net(seed, &device).save_safetensors(p).unwrap();
+    }
+    let out = dir.path().join("mean.safetensors");
+    awmvs_net::train::checkpoint::average_models(&paths, &out).unwrap();
+    let inputs: Vec<Tensors> = paths.iter().map(|p| read_st(p)).collect();
+    let mean = read_st(&out);
+    assert_eq!(mean.len(), inputs[0].len());
+    let mut moved = 0;
+    for (k, (shape, vals)) in &mean {
+        assert_eq!(shape, &inputs[0][k].0, "{k}");
+        for (i, v) in vals.iter().enumerate() {
+            let want = inputs.iter().map(|t| f64::from(t[k].1[i])).sum::<f64>() / 3.0;
+            assert_eq!(*v, want as f32, "{k}[{i}]");
+            moved += usize::from(*v != inputs[0][k].1[i]);
+        }
+    }
+    assert!(
+        moved > 100_000,
+        "only {moved} weights differ from the first file's"
+    );
+    // It is a checkpoint like any other.
+    let mut c = net(0, &device);
+    let report = c.load_checkpoint(&out, &LoadOptions::default()).unwrap();
+    assert_eq!(report.applied.len(), mean.len());
+
+    // Files of other networks are refused with the tensor that differs.
+    let mut other = inputs[0].clone();
+    other.remove("offset_head.conv1.weight");
+    let odd = dir.path().join("odd.safetensors");
+    write_st(&odd, &other);
+    let err = awmvs_net::train::checkpoint::average_models(&[paths[0].clone(), odd], &out)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("holds other tensors"), "{err}");
+}

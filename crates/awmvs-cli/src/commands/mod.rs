@@ -2,6 +2,7 @@
 
 pub mod ablate;
 pub mod adapt;
+pub mod average_weights;
 pub mod bench;
 pub mod demo;
 pub mod eval;

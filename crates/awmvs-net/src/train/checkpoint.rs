@@ -341,3 +341,40 @@ pub fn open(dir: &Path) -> Result<CheckpointFiles, TrainError> {
         config,
     })
 }
+
+/// The last `n` checkpoints of a run, oldest first, each verified with [`open`]. Fewer than
+/// `n` (or none) is an error naming how many the run has.
+pub fn last_checkpoints(run: &Path, n: usize) -> Result<Vec<CheckpointFiles>, TrainError> {
+    let root = checkpoints_dir(run);
+    let all = list(&root)?;
+    if n == 0 || all.len() < n {
+        return Err(TrainError::checkpoint(
+            &root,
+            format!(
+                "asked for the last {n} checkpoints, the run has {} (keep_checkpoints in \
+                 train.toml sets how many a run keeps)",
+                all.len()
+            ),
+        ));
+    }
+    all[all.len() - n..]
+        .iter()
+        .map(|(_, dir)| open(dir))
+        .collect()
+}
+
+/// Writes the element-wise mean of the weight files `models` (safetensors files of the same
+/// network, e.g. [`CheckpointFiles::model`] of [`last_checkpoints`]) to `out`, atomically.
+/// See [`crate::checkpoint::average_safetensors`].
+pub fn average_models(models: &[PathBuf], out: &Path) -> Result<(), TrainError> {
+    let bytes = models
+        .iter()
+        .map(|p| fs::read(p).map_err(|e| TrainError::io(p, e)))
+        .collect::<Result<Vec<_>, _>>()?;
+    let refs: Vec<&[u8]> = bytes.iter().map(Vec::as_slice).collect();
+    let mean = crate::checkpoint::average_safetensors(&refs).map_err(|message| {
+        let names: Vec<String> = models.iter().map(|p| p.display().to_string()).collect();
+        TrainError::checkpoint(out, format!("averaging {}: {message}", names.join(", ")))
+    })?;
+    awmvs_io::write_atomic(out, |w| w.write_all(&mean)).map_err(|e| TrainError::io(out, e))
+}
