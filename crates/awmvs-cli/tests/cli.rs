@@ -233,7 +233,7 @@ fn demo_reconstructs_the_scene_onto_its_ground_truth() {
 }
 
 /// Bounds of the demo test. Measured with the built-in weights and the adaptive fusion default
-/// (weights/PROVENANCE.md): accuracy 2.26 and completeness 3.69 intervals (the plane sweep: 2.29
+/// (weights/PROVENANCE.md): accuracy 2.23 and completeness 3.81 intervals (the plane sweep: 2.29
 /// and 4.25; with `--preset paper` 1.96 and 4.65, plane sweep 2.19 and 5.74). Everything is seeded,
 /// so the margin is for deliberate changes that keep the result as good, not for noise.
 const ACCURACY_INTERVALS: f64 = 2.5;
