@@ -22,6 +22,25 @@ impl<T: Clone> Grid<T> {
             data: vec![value; width * height],
         }
     }
+
+    /// The `width x height` window whose top-left pixel is `(x0, y0)`; `None` if it does not
+    /// fit inside this raster.
+    pub fn crop(&self, x0: usize, y0: usize, width: usize, height: usize) -> Option<Self> {
+        let fits = x0.checked_add(width).is_some_and(|e| e <= self.width)
+            && y0.checked_add(height).is_some_and(|e| e <= self.height);
+        fits.then(|| {
+            let mut data = Vec::with_capacity(width * height);
+            for r in y0..y0 + height {
+                let start = r * self.width + x0;
+                data.extend_from_slice(&self.data[start..start + width]);
+            }
+            Self {
+                width,
+                height,
+                data,
+            }
+        })
+    }
 }
 
 impl<T> Grid<T> {
@@ -141,6 +160,18 @@ impl DepthMap {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn crop_keeps_the_window_and_refuses_one_that_does_not_fit() {
+        let g = Grid::from_fn(5, 4, |c, r| 10 * r + c);
+        let w = g.crop(1, 2, 3, 2).unwrap();
+        assert_eq!(w.dims(), (3, 2));
+        assert_eq!(w.data(), &[21, 22, 23, 31, 32, 33]);
+        assert_eq!(g.crop(0, 0, 5, 4).unwrap(), g);
+        assert!(g.crop(3, 0, 3, 1).is_none());
+        assert!(g.crop(0, 4, 1, 1).is_none());
+        assert!(g.crop(usize::MAX, 0, 2, 1).is_none());
+    }
 
     #[test]
     fn bilinear_interpolates_a_ramp_exactly() {

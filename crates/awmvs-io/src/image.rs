@@ -32,18 +32,25 @@ fn grid<T>(path: &Path, w: u32, h: u32, data: Vec<T>) -> Result<Grid<T>, IoError
     })
 }
 
-/// Resizes an RGB image to `width x height` with a triangle (bilinear, antialiased when
-/// shrinking) filter.
+/// Resizes an RGB image to `width x height`, the one resampler of training and prediction
+/// ([`crate::prepare`]): an exact integer shrink (the same factor `s` on both axes, `s ≥ 2`) is
+/// the mean of each `s`x`s` block, rounded (OpenCV's `INTER_AREA` at such factors); any other
+/// size change is a triangle filter (bilinear, antialiased when shrinking).
 ///
-/// The `image` crate maps pixel centres as `u' + ½ = (u + ½)·s`, the same map as
-/// `Camera::resized`, so a camera resized with the same sizes stays consistent with the image.
-/// Returns `None` for a zero size.
+/// Both map pixel centres as `u' + ½ = (u + ½)·s'` (the block mean of block `c` sits at
+/// `s·c + (s − 1)/2`), the same map as `Camera::resized`, so a camera resized with the same
+/// sizes stays consistent with the image. Returns `None` for a zero size.
 pub fn resize_rgb8(image: &RgbImage, width: usize, height: usize) -> Option<RgbImage> {
     if width == 0 || height == 0 || image.width() == 0 || image.height() == 0 {
         return None;
     }
     if image.dims() == (width, height) {
         return Some(image.clone());
+    }
+    let (w, h) = image.dims();
+    let s = w / width;
+    if s >= 2 && w == s * width && h == s * height {
+        return Some(box_shrink(image, s));
     }
     let flat: Vec<u8> = image.data().iter().flatten().copied().collect();
     let src = image::RgbImage::from_raw(image.width() as u32, image.height() as u32, flat)?;
@@ -55,6 +62,23 @@ pub fn resize_rgb8(image: &RgbImage, width: usize, height: usize) -> Option<RgbI
     );
     let px = out.pixels().map(|p| p.0).collect();
     Grid::from_vec(width, height, px)
+}
+
+/// A `s`-times smaller image (`s` divides both sides), each pixel the rounded mean of an
+/// `s`x`s` block.
+fn box_shrink(image: &RgbImage, s: usize) -> RgbImage {
+    let n = (s * s) as u32;
+    RgbImage::from_fn(image.width() / s, image.height() / s, |c, r| {
+        let mut acc = [0u32; 3];
+        for y in r * s..(r + 1) * s {
+            for px in &image.row(y)[c * s..(c + 1) * s] {
+                for (a, v) in acc.iter_mut().zip(px) {
+                    *a += u32::from(*v);
+                }
+            }
+        }
+        acc.map(|a| ((a + n / 2) / n) as u8)
+    })
 }
 
 /// Reads a PNG or JPEG as 8-bit RGB: grey is replicated, 16-bit is rounded to 8-bit,
@@ -174,6 +198,17 @@ mod tests {
         }
         assert!(resize_rgb8(&img, 0, 4).is_none());
         assert_eq!(resize_rgb8(&img, 64, 8).unwrap(), img);
+        // An integer shrink is the exact block mean (rounded): 4x4 blocks of a ramp in u and v.
+        let img = RgbImage::from_fn(160, 128, |c, r| [c as u8, r as u8, 7]);
+        let small = resize_rgb8(&img, 40, 32).unwrap();
+        for r in 0..32 {
+            for c in 0..40 {
+                // The mean of 4c..4c+3 is 4c + 1.5, rounded half up.
+                assert_eq!(small.at(c, r), &[(4 * c + 2) as u8, (4 * r + 2) as u8, 7]);
+            }
+        }
+        // Other factors on the two axes fall back to the triangle filter.
+        assert_eq!(resize_rgb8(&img, 40, 64).unwrap().dims(), (40, 64));
     }
     use super::*;
 

@@ -11,6 +11,7 @@ pub mod error;
 pub mod pair;
 pub mod pfm;
 pub mod prediction;
+pub mod prepare;
 
 pub use atomic::{remove_stale_temps, write_atomic};
 pub use cam::{CamFormat, DepthLine, MvsCam, format_cam, parse_cam, read_cam, write_cam};
@@ -18,6 +19,7 @@ pub use error::{IoError, ParseError};
 pub use pair::{PairEntry, PairList, format_pair, parse_pair, read_pair, write_pair};
 pub use pfm::{PfmImage, encode_pfm, parse_pfm, pfm_dims, read_depth_pfm, read_pfm, write_pfm};
 pub use prediction::PredictionFolder;
+pub use prepare::{InputGeometry, PrepareError, crop_view, fit_input, prepare_view};
 pub mod ply;
 pub use ply::{PlyFormat, PointCloud, encode_ply, parse_ply, read_ply, write_ply};
 pub mod image;

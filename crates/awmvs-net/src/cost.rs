@@ -102,29 +102,21 @@ impl<'a> CostAccumulator<'a> {
     }
 }
 
-/// The gated cost: squared differences weighted by `1 + gate`, averaged over source views.
+/// The cost of `mode` over a stack of warped sources, through [`CostAccumulator`] (the
+/// model's own code, one source at a time): for tests and tools that hold all sources at once.
 ///
 /// # Shapes
 /// `reference [B, C, H, W]`, `warped [B, S, C, H, W]` → `[B, C, H, W]`
-pub fn gated_cost(gate: &GateNet, reference: Tensor<4>, warped: Tensor<5>) -> Tensor<4> {
+pub fn cost_of_stack(
+    mode: CostMode,
+    gate: &GateNet,
+    reference: Tensor<4>,
+    warped: Tensor<5>,
+) -> Tensor<4> {
     let [b, s, c, h, w] = warped.dims();
-    let mut acc = CostAccumulator::new(CostMode::Gated, gate, reference);
+    let mut acc = CostAccumulator::new(mode, gate, reference);
     for i in 0..s {
         acc.add(warped.clone().narrow(1, i, 1).reshape([b, c, h, w]));
     }
     acc.finish()
-}
-
-/// The variance cost `mean_v(f²) − mean_v(f)²` over the reference and all warped sources.
-///
-/// # Shapes
-/// `reference [B, C, H, W]`, `warped [B, S, C, H, W]` → `[B, C, H, W]`
-pub fn variance_cost(reference: Tensor<4>, warped: Tensor<5>) -> Tensor<4> {
-    let [b, s, c, h, w] = warped.dims();
-    let views = (s + 1) as f64;
-    let sum = warped.clone().sum_dim(1).reshape([b, c, h, w]) + reference.clone();
-    let sum_sq =
-        (warped.clone() * warped).sum_dim(1).reshape([b, c, h, w]) + reference.clone() * reference;
-    let mean = sum.div_scalar(views);
-    sum_sq.div_scalar(views) - mean.clone() * mean
 }

@@ -18,7 +18,7 @@
 //! both), so a run that resumes at step `n` draws exactly what an uninterrupted run draws.
 
 use crate::batch::{HypothesisPlanes, MvsBatch, standardize};
-use awmvs_core::{Camera, DepthHypotheses, DepthMap, DepthRange, DepthSampling, Grid, RgbImage};
+use awmvs_core::{Camera, DepthHypotheses, DepthMap, DepthRange, DepthSampling, RgbImage};
 use awmvs_io::{DepthLine, IoError, LayoutKind, Scene};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::seq::SliceRandom;
@@ -140,33 +140,22 @@ impl RangeOptions {
     }
 }
 
-/// A `s`-times smaller image, each pixel the mean of an `s`x`s` block (rounded).
+/// A `s`-times smaller image for cameras of the smaller size: [`awmvs_io::resize_rgb8`], the
+/// resampler prediction uses too, which for an integer factor is the rounded mean of each
+/// `s`x`s` block.
 ///
 /// With pixel centres at integers the mean of block `(c, r)` sits at `s·c + (s − 1)/2`, exactly
 /// where [`Camera::resized`] puts the new pixel centre, so a camera for the small image is
 /// consistent with this image (DTU training cams are for 160x128, the images 640x512).
-pub fn box_downscale(image: &RgbImage, s: usize) -> Result<RgbImage, DataError> {
+pub fn shrink_by(image: &RgbImage, s: usize) -> Result<RgbImage, DataError> {
     let (w, h) = image.dims();
     if s == 0 || !w.is_multiple_of(s) || !h.is_multiple_of(s) {
         return Err(DataError::Sample(format!(
-            "cannot box-downscale a {w}x{h} image by {s}: the size must be a multiple of the factor"
+            "cannot shrink a {w}x{h} image by {s}: the size must be a multiple of the factor"
         )));
     }
-    if s == 1 {
-        return Ok(image.clone());
-    }
-    let n = (s * s) as u32;
-    Ok(RgbImage::from_fn(w / s, h / s, |c, r| {
-        let mut acc = [0u32; 3];
-        for y in r * s..(r + 1) * s {
-            for px in &image.row(y)[c * s..(c + 1) * s] {
-                for (a, v) in acc.iter_mut().zip(px) {
-                    *a += u32::from(*v);
-                }
-            }
-        }
-        acc.map(|a| ((a + n / 2) / n) as u8)
-    }))
+    awmvs_io::resize_rgb8(image, w / s, h / s)
+        .ok_or_else(|| DataError::Sample(format!("cannot shrink a {w}x{h} image by {s}")))
 }
 
 /// Crops every view whose image is larger than the smallest width or height among `views` to
@@ -183,13 +172,16 @@ pub fn crop_to_common_size(scene: &str, views: &mut [ViewData]) {
             continue;
         }
         let (x0, y0) = ((vw - w) / 2, (vh - h) / 2);
-        v.image = Grid::from_fn(w, h, |c, r| *v.image.at(x0 + c, y0 + r));
+        // The window fits: w, h are the smallest sizes among the views.
+        let Ok((image, camera)) = awmvs_io::crop_view(&v.image, &v.camera, (x0, y0), (w, h)) else {
+            continue;
+        };
         if let Some(d) = &v.depth
             && d.dims() == (vw, vh)
         {
-            v.depth = Some(Grid::from_fn(w, h, |c, r| *d.at(x0 + c, y0 + r)));
+            v.depth = d.crop(x0, y0, w, h);
         }
-        v.camera = v.camera.cropped(x0 as f64, y0 as f64);
+        (v.image, v.camera) = (image, camera);
         cropped += 1;
     }
     if cropped > 0 {
@@ -256,7 +248,7 @@ impl SceneData {
     ///
     /// Images larger than the cameras' resolution by the layout's
     /// [`cam_downscale`](LayoutKind::cam_downscale) (DTU training: 640x512 for cams of 160x128)
-    /// are box-downscaled to it ([`box_downscale`]). Pair entries become view indices; pair
+    /// are shrunk to it ([`shrink_by`]). Pair entries become view indices; pair
     /// entries naming unknown views are an error (run `awmvs info` on the scene).
     pub fn from_scene(scene: &Scene, ranges: &RangeOptions) -> Result<Self, DataError> {
         let files = &scene.files;
@@ -269,12 +261,11 @@ impl SceneData {
         let down = files.kind.cam_downscale();
         let mut views = Vec::with_capacity(files.views.len());
         for (v, cam) in files.views.iter().zip(&scene.cams) {
-            let image = box_downscale(&awmvs_io::read_rgb8(&v.image)?, down).map_err(|e| {
-                DataError::Scene {
+            let image =
+                shrink_by(&awmvs_io::read_rgb8(&v.image)?, down).map_err(|e| DataError::Scene {
                     scene: name.clone(),
                     message: format!("{}: {e}", v.image.display()),
-                }
-            })?;
+                })?;
             let depth = match &v.depth {
                 Some(p) => Some(awmvs_io::read_depth_pfm(p)?),
                 None => None,
@@ -540,16 +531,6 @@ pub struct Sample {
     pub gt: DepthMap,
 }
 
-fn crop<T: Clone>(
-    grid: &awmvs_core::Grid<T>,
-    x0: usize,
-    y0: usize,
-    w: usize,
-    h: usize,
-) -> awmvs_core::Grid<T> {
-    awmvs_core::Grid::from_fn(w, h, |c, r| grid.at(x0 + c, y0 + r).clone())
-}
-
 /// Builds sample `key` of `scene` with the crop window's top-left corner at `origin`.
 pub fn make_sample(
     scene: &SceneData,
@@ -591,16 +572,26 @@ pub fn make_sample(
     let (mut images, mut cameras) = (Vec::new(), Vec::new());
     for i in ids {
         let v = &scene.views[i];
-        images.push(crop(&v.image, x0, y0, cw, ch));
-        cameras.push(v.camera.cropped(x0 as f64, y0 as f64));
+        let (image, camera) = awmvs_io::crop_view(&v.image, &v.camera, (x0, y0), (cw, ch))
+            .map_err(|e| bad(format!("view {i}: {e}")))?;
+        images.push(image);
+        cameras.push(camera);
     }
-    let gt = crop(gt_full, x0, y0, cw, ch).map(|d| {
-        if DepthMap::is_valid_depth(*d) {
-            *d
-        } else {
-            0.0
-        }
-    });
+    let gt = gt_full
+        .crop(x0, y0, cw, ch)
+        .ok_or_else(|| {
+            let (gw, gh) = gt_full.dims();
+            bad(format!(
+                "view {r}: its {gw}x{gh} GT depth does not hold the {cw}x{ch} crop at ({x0}, {y0})"
+            ))
+        })?
+        .map(|d| {
+            if DepthMap::is_valid_depth(*d) {
+                *d
+            } else {
+                0.0
+            }
+        });
     let hypotheses =
         DepthHypotheses::new(reference.range, hyp.depth_num, hyp.sampling, key.reversed)?;
     Ok(Sample {

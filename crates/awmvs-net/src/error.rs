@@ -67,3 +67,10 @@ fn list(title: &str, items: &[String]) -> String {
         )
     }
 }
+
+impl From<awmvs_io::PrepareError> for NetError {
+    /// An image that cannot be fitted to the network's input: invalid input.
+    fn from(e: awmvs_io::PrepareError) -> Self {
+        NetError::Invalid(e.to_string())
+    }
+}

@@ -11,6 +11,7 @@ use crate::plane_sweep::{PlaneSweepConfig, plane_sweep};
 use crate::{AwmvsNet, FeatureCache, NetError};
 use awmvs_core::colormap::{colorize_depth, colorize_unit};
 use awmvs_core::{Camera, DepthHypotheses, DepthMap, DepthRange, DepthSampling, Grid, RgbImage};
+use awmvs_io::prepare::{InputGeometry, fit_input, prepare_view};
 use awmvs_io::{DepthLine, IoError, MvsCam, PairEntry, PairList, PredictionFolder, Scene};
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
@@ -107,54 +108,6 @@ impl PredictConfig {
         }
         .range(line)
     }
-}
-
-/// How an image of `size` is mapped to the network's input: resized to `resized`, then the
-/// window at `crop_origin` of size `input` is kept.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct InputGeometry {
-    pub resized: (usize, usize),
-    pub crop_origin: (usize, usize),
-    pub input: (usize, usize),
-}
-
-/// The largest shrink of `size` that fits `max`, then a centre crop to multiples of 4.
-pub fn fit_input(size: (usize, usize), max: (usize, usize)) -> Result<InputGeometry, NetError> {
-    let (w, h) = size;
-    if w < 4 || h < 4 {
-        return Err(NetError::Invalid(format!(
-            "a {w}x{h} image is too small: at least 4x4 pixels are needed"
-        )));
-    }
-    let s = (max.0 as f64 / w as f64)
-        .min(max.1 as f64 / h as f64)
-        .min(1.0);
-    let rw = ((w as f64 * s).round() as usize).max(4);
-    let rh = ((h as f64 * s).round() as usize).max(4);
-    let (iw, ih) = (rw - rw % 4, rh - rh % 4);
-    Ok(InputGeometry {
-        resized: (rw, rh),
-        crop_origin: ((rw - iw) / 2, (rh - ih) / 2),
-        input: (iw, ih),
-    })
-}
-
-/// An image and its camera mapped to `geometry` (resize, then crop; K follows).
-pub fn prepare_view(
-    image: &RgbImage,
-    camera: &Camera,
-    geometry: &InputGeometry,
-) -> Result<(RgbImage, Camera), NetError> {
-    let (rw, rh) = geometry.resized;
-    let resized = awmvs_io::resize_rgb8(image, rw, rh)
-        .ok_or_else(|| NetError::Invalid(format!("cannot resize an image to {rw}x{rh}")))?;
-    let cam = camera
-        .resized(image.dims(), geometry.resized)
-        .map_err(|e| NetError::Invalid(e.to_string()))?;
-    let (x0, y0) = geometry.crop_origin;
-    let (iw, ih) = geometry.input;
-    let cropped = Grid::from_fn(iw, ih, |c, r| *resized.at(x0 + c, y0 + r));
-    Ok((cropped, cam.cropped(x0 as f64, y0 as f64)))
 }
 
 /// The network's result for one reference view, at its input resolution.
@@ -475,46 +428,4 @@ pub fn write_pairs(
             .collect(),
     };
     awmvs_io::write_pair(&out.pair(), &list)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use awmvs_core::{DVec2, DVec3, camera::mat3_from_rows};
-
-    #[test]
-    fn fit_input_shrinks_and_crops_to_multiples_of_4() {
-        // DTU test images at the paper's 800x600 limit: exactly half, already multiples of 4.
-        let g = fit_input((1600, 1200), (800, 600)).unwrap();
-        assert_eq!(g.resized, (800, 600));
-        assert_eq!(g.input, (800, 600));
-        // Never enlarged; odd sizes are centre-cropped.
-        let g = fit_input((163, 130), (800, 600)).unwrap();
-        assert_eq!(g.resized, (163, 130));
-        assert_eq!(g.input, (160, 128));
-        assert_eq!(g.crop_origin, (1, 1));
-        // The tighter of the two limits wins: 1920x1080 into 960x512 scales by 0.474.
-        let g = fit_input((1920, 1080), (960, 512)).unwrap();
-        assert_eq!(g.resized, (910, 512));
-        assert_eq!(g.input, (908, 512));
-        assert!(fit_input((3, 100), (800, 600)).is_err());
-    }
-
-    #[test]
-    fn prepared_camera_sees_world_points_where_the_prepared_image_does() {
-        let k = mat3_from_rows([[500.0, 0.0, 81.0], [0.0, 500.0, 65.0], [0.0, 0.0, 1.0]]);
-        let cam = Camera::look_at(k, DVec3::new(0.0, 0.0, -4.0), DVec3::ZERO, DVec3::Y).unwrap();
-        // A ramp image: red = column, green = row (in 163x130 pixels).
-        let img = RgbImage::from_fn(163, 130, |c, r| [c as u8, r as u8, 0]);
-        let g = fit_input((163, 130), (100, 100)).unwrap();
-        let (small, small_cam) = prepare_view(&img, &cam, &g).unwrap();
-        assert_eq!(small.dims(), g.input);
-        // The world point seen at prepared pixel (20, 30) projects in the original camera to
-        // the pixel whose colour the prepared image shows there (within the filter's blur).
-        let x = small_cam.back_project(DVec2::new(20.0, 30.0), 4.0);
-        let (p, _) = cam.project(x).unwrap();
-        let px = small.at(20, 30);
-        assert!((f64::from(px[0]) - p.x).abs() < 1.0, "{px:?} vs {p}");
-        assert!((f64::from(px[1]) - p.y).abs() < 1.0, "{px:?} vs {p}");
-    }
 }

@@ -15,7 +15,7 @@
 
 use awmvs_core::{Camera, DVec3, camera::mat3_from_rows};
 use awmvs_net::convlstm::ConvLstmCell;
-use awmvs_net::cost::{gated_cost, variance_cost};
+use awmvs_net::cost::{CostMode, cost_of_stack};
 use awmvs_net::drenet::DreNet;
 use awmvs_net::gate::GateNet;
 use awmvs_net::hu_lstm::{HuLstm, HuLstmState};
@@ -496,6 +496,7 @@ fn warp_matches_pytorch_grid_sample_align_corners() {
 
 #[test]
 fn gated_and_variance_cost_match_pytorch() {
+    // Through the model's own CostAccumulator, one source at a time.
     let dev = device();
     let g = Golden::open("cost.safetensors");
     let gate = gatenet_from(&g, &dev);
@@ -505,12 +506,12 @@ fn gated_and_variance_cost_match_pytorch() {
     check(
         &g,
         "gated",
-        gated_cost(&gate, reference.clone(), warped.clone()),
+        cost_of_stack(CostMode::Gated, &gate, reference.clone(), warped.clone()),
     );
     check(
         &g,
         "variance",
-        variance_cost(reference.clone(), warped.clone()),
+        cost_of_stack(CostMode::Variance, &gate, reference.clone(), warped.clone()),
     );
     // The per-view gate weights, as the cost uses them.
     let diff = warped - reference.unsqueeze_dim::<5>(1);

@@ -9,7 +9,7 @@ use awmvs_io::{DepthLine, LayoutKind, MvsCam, PairEntry, PairList};
 use awmvs_net::burn::tensor::Device;
 use awmvs_net::data::{
     CachedSource, HypothesisSpec, RangeOptions, SampleConfig, SampleKey, SampleSet, SceneData,
-    SceneSource, ValSplit, ViewData, box_downscale, collate, crop_to_common_size, make_sample,
+    SceneSource, ValSplit, ViewData, collate, crop_to_common_size, make_sample,
 };
 use awmvs_net::loss::LossKind;
 use awmvs_net::train::{DataConfig, DtuData, Schedule, TrainConfig, TrainData};
@@ -34,11 +34,11 @@ fn synth(
 }
 
 #[test]
-fn box_downscale_agrees_with_the_resized_camera() {
+fn shrink_by_agrees_with_the_resized_camera() {
     // A ramp in u: after a 4x box mean each pixel holds the mean u of its block, which is where
     // Camera::resized puts the new pixel centre.
     let image = RgbImage::from_fn(160, 128, |c, r| [c as u8, r as u8, 7]);
-    let small = box_downscale(&image, 4).unwrap();
+    let small = awmvs_net::data::shrink_by(&image, 4).unwrap();
     assert_eq!(small.dims(), (40, 32));
     for r in 0..32 {
         for c in 0..40 {
@@ -56,7 +56,7 @@ fn box_downscale_agrees_with_the_resized_camera() {
     let (q, _) = small_cam.project(x).unwrap();
     assert!((q.x - ((p.x + 0.5) / 4.0 - 0.5)).abs() < 1e-9);
     assert!((q.y - ((p.y + 0.5) / 4.0 - 0.5)).abs() < 1e-9);
-    assert!(box_downscale(&image, 3).is_err());
+    assert!(awmvs_net::data::shrink_by(&image, 3).is_err());
 }
 
 #[test]
