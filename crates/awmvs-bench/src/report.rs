@@ -1,26 +1,15 @@
-//! The benchmark's cases, the JSON both benches write (ours and `benches/pytorch_net_bench.py`),
-//! and the table that puts them side by side.
+//! The benchmark's cases and the JSON both benches write (ours and
+//! `benches/pytorch_net_bench.py`).
 
-use anyhow::{Context, Result, bail};
+use crate::BenchError;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt;
 use std::path::Path;
 
 /// What a case runs.
-#[derive(
-    Debug,
-    Clone,
-    Copy,
-    PartialEq,
-    Eq,
-    PartialOrd,
-    Ord,
-    Hash,
-    Serialize,
-    Deserialize,
-    clap::ValueEnum,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum Kind {
     /// One forward + backward of a training sample (tape over all D slices).
@@ -67,8 +56,8 @@ impl Case {
     }
 
     /// Parses a key written by [`Case::key`].
-    pub fn parse_key(key: &str) -> Result<Case> {
-        let bad = || anyhow::anyhow!("bad case key {key:?} (expected e.g. train_160x128_d48_v3)");
+    pub fn parse_key(key: &str) -> Result<Case, BenchError> {
+        let bad = || BenchError::BadKey(key.to_string());
         let mut parts = key.split('_');
         let (Some(kind), Some(size), Some(d), Some(v), None) = (
             parts.next(),
@@ -85,8 +74,9 @@ impl Case {
             _ => return Err(bad()),
         };
         let (w, h) = size.split_once('x').ok_or_else(bad)?;
-        let num =
-            |s: Option<&str>| -> Result<usize> { s.and_then(|s| s.parse().ok()).ok_or_else(bad) };
+        let num = |s: Option<&str>| -> Result<usize, BenchError> {
+            s.and_then(|s| s.parse().ok()).ok_or_else(bad)
+        };
         Ok(Case {
             kind,
             width: num(Some(w))?,
@@ -205,176 +195,45 @@ pub struct Report {
 
 impl Report {
     /// Reads a report written by either bench.
-    pub fn read(path: &Path) -> Result<Report> {
+    pub fn read(path: &Path) -> Result<Report, BenchError> {
         let text = std::fs::read_to_string(path)
-            .with_context(|| format!("reading the baseline {}", path.display()))?;
-        let report: Report = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not a bench JSON (see --help)", path.display()))?;
+            .map_err(|e| BenchError::file("reading the baseline", path, e))?;
+        let report: Report = serde_json::from_str(&text).map_err(|source| BenchError::Parse {
+            context: format!("{} is not a bench JSON (see --help)", path.display()),
+            source,
+        })?;
         for key in report.cases.keys() {
-            Case::parse_key(key).with_context(|| format!("in {}", path.display()))?;
+            Case::parse_key(key).map_err(|e| e.context(format!("in {}", path.display())))?;
         }
         Ok(report)
     }
 
     /// Writes it as pretty JSON.
-    pub fn write(&self, path: &Path) -> Result<()> {
+    pub fn write(&self, path: &Path) -> Result<(), BenchError> {
         let text = serde_json::to_string_pretty(self)?;
-        std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))
+        std::fs::write(path, text + "\n").map_err(|e| BenchError::file("writing", path, e))
     }
-}
-
-/// `1234 ms` below 10 s, `12.3 s` above.
-pub fn fmt_time(ms: f64) -> String {
-    if ms < 10.0 {
-        format!("{ms:.1} ms")
-    } else if ms < 10_000.0 {
-        format!("{ms:.0} ms")
-    } else {
-        format!("{:.1} s", ms / 1e3)
-    }
-}
-
-fn fmt_rss(mb: Option<f64>) -> String {
-    mb.map_or_else(|| "n/a".to_string(), |m| format!("{m:.0}"))
-}
-
-fn fmt_how(r: &CaseResult) -> String {
-    match (r.how, r.reps) {
-        (How::Run, Some(n)) => format!("run x{n}"),
-        (How::Run, None) => "run".into(),
-        (How::Est, _) => "est".into(),
-    }
-}
-
-/// `ours / theirs` as `3.21x`, prefixed `~` when either side is an estimate.
-fn fmt_ratio(ours: Option<f64>, theirs: Option<f64>, estimated: bool) -> String {
-    match (ours, theirs) {
-        (Some(a), Some(b)) if b > 0.0 && a.is_finite() => {
-            format!("{}{:.2}x", if estimated { "~" } else { "" }, a / b)
-        }
-        _ => "n/a".into(),
-    }
-}
-
-/// Aligned Markdown table.
-pub fn render_table(headers: &[&str], rows: &[Vec<String>]) -> String {
-    let mut widths: Vec<usize> = headers.iter().map(|h| h.chars().count()).collect();
-    for row in rows {
-        for (w, cell) in widths.iter_mut().zip(row) {
-            *w = (*w).max(cell.chars().count());
-        }
-    }
-    let line = |cells: Vec<&str>| -> String {
-        let mut s = String::from("|");
-        for (cell, w) in cells.iter().zip(&widths) {
-            let pad = w - cell.chars().count();
-            s.push(' ');
-            s.push_str(cell);
-            s.push_str(&" ".repeat(pad));
-            s.push_str(" |");
-        }
-        s
-    };
-    let mut out = line(headers.to_vec());
-    out.push('\n');
-    out.push('|');
-    for w in &widths {
-        out.push_str(&"-".repeat(w + 2));
-        out.push('|');
-    }
-    out.push('\n');
-    for row in rows {
-        out.push_str(&line(row.iter().map(String::as_str).collect()));
-        out.push('\n');
-    }
-    out
-}
-
-/// The results table in the order of `cases`; with a baseline, its time, RSS, how and the
-/// ratios awmvs / baseline beside ours (`~` marks a ratio involving an estimate).
-pub fn table(cases: &[Case], ours: &Report, baseline: Option<&Report>) -> String {
-    let mut headers = vec![
-        "kind",
-        "W x H",
-        "D",
-        "V",
-        "tape",
-        "time",
-        "peak RSS MiB",
-        "peak heap MiB",
-        "how",
-    ];
-    if baseline.is_some() {
-        headers.extend([
-            "PyTorch time",
-            "PyTorch RSS MiB",
-            "PyTorch how",
-            "time ratio",
-            "RSS ratio",
-        ]);
-    }
-    headers.push("note");
-    let mut rows = Vec::new();
-    for case in cases {
-        let key = case.key();
-        let Some(r) = ours.cases.get(&key) else {
-            continue;
-        };
-        let tape = match (case.kind, r.tape) {
-            (Kind::Infer, _) => "streaming",
-            (Kind::Train, Some(Tape::Checkpointed)) => "ckpt",
-            (Kind::Train, _) => "plain",
-        };
-        let mut row = vec![
-            case.kind.to_string(),
-            format!("{}x{}", case.width, case.height),
-            case.depths.to_string(),
-            case.views.to_string(),
-            tape.to_string(),
-            fmt_time(r.ms),
-            fmt_rss(r.rss_mb),
-            fmt_rss(r.heap_mb),
-            fmt_how(r),
-        ];
-        if let Some(base) = baseline {
-            match base.cases.get(&key) {
-                Some(b) => {
-                    let est = r.how == How::Est || b.how == How::Est;
-                    row.extend([
-                        fmt_time(b.ms),
-                        fmt_rss(b.rss_mb),
-                        fmt_how(b),
-                        fmt_ratio(Some(r.ms), Some(b.ms), est),
-                        fmt_ratio(r.rss_mb, b.rss_mb, est),
-                    ]);
-                }
-                None => row.extend(["-", "-", "absent", "n/a", "n/a"].map(String::from)),
-            }
-        }
-        row.push(r.note.clone());
-        rows.push(row);
-    }
-    render_table(&headers, &rows)
 }
 
 /// Checks that a report has a result for every case (what the tests and `--baseline` rely on).
-pub fn check_complete(report: &Report, cases: &[Case]) -> Result<()> {
+pub fn check_complete(report: &Report, cases: &[Case]) -> Result<(), BenchError> {
     let missing: Vec<String> = cases
         .iter()
         .map(Case::key)
         .filter(|k| !report.cases.contains_key(k))
         .collect();
     if !missing.is_empty() {
-        bail!("no result for {}", missing.join(", "));
+        return Err(BenchError::Incomplete(missing.join(", ")));
     }
     Ok(())
 }
 
+/// Results and reports for the tests.
 #[cfg(test)]
-mod tests {
+pub(crate) mod fixtures {
     use super::*;
 
-    fn result(case: &Case, ms: f64, how: How) -> CaseResult {
+    pub(crate) fn result(case: &Case, ms: f64, how: How) -> CaseResult {
         CaseResult {
             kind: case.kind,
             width: case.width,
@@ -392,7 +251,7 @@ mod tests {
         }
     }
 
-    fn report(tool: &str, cases: &[Case], ms: f64, how: How) -> Report {
+    pub(crate) fn report(tool: &str, cases: &[Case], ms: f64, how: How) -> Report {
         Report {
             tool: tool.into(),
             version: "0".into(),
@@ -407,6 +266,12 @@ mod tests {
                 .collect(),
         }
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fixtures::report;
+    use super::*;
 
     #[test]
     fn keys_round_trip_and_bad_keys_are_rejected() {
@@ -428,43 +293,6 @@ mod tests {
         ] {
             assert!(Case::parse_key(bad).is_err(), "{bad}");
         }
-    }
-
-    #[test]
-    fn times_are_formatted_in_ms_or_s() {
-        assert_eq!(fmt_time(3.25), "3.2 ms");
-        assert_eq!(fmt_time(512.4), "512 ms");
-        assert_eq!(fmt_time(12_345.0), "12.3 s");
-    }
-
-    #[test]
-    fn table_aligns_and_shows_ratios_against_the_baseline() {
-        let all = cases(3);
-        let ours = report("awmvs", &all, 300.0, How::Run);
-        let mut torch = report("pytorch", &all, 100.0, How::Run);
-        torch.cases.get_mut(&all[1].key()).unwrap().how = How::Est;
-        torch.cases.remove(&all[2].key());
-        let t = table(&all, &ours, Some(&torch));
-        let lines: Vec<&str> = t.lines().collect();
-        assert_eq!(lines.len(), 2 + all.len(), "{t}");
-        let width = lines[0].chars().count();
-        assert!(lines.iter().all(|l| l.chars().count() == width), "{t}");
-        assert!(lines[0].contains("PyTorch time") && lines[0].contains("time ratio"));
-        assert!(
-            lines[1].starts_with("|--") && !lines[1].contains(' '),
-            "{t}"
-        );
-        assert!(lines[2].contains("| 3.00x"), "{t}");
-        assert!(lines[3].contains("~3.00x"), "{t}");
-        assert!(lines[4].contains("absent"), "{t}");
-        assert!(
-            lines[2].contains("run x3") && lines[2].contains("plain"),
-            "{t}"
-        );
-        assert!(lines[6].contains("streaming"), "{t}");
-
-        let alone = table(&all, &ours, None);
-        assert!(!alone.contains("PyTorch"));
     }
 
     #[test]
