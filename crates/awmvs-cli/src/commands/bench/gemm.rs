@@ -67,9 +67,7 @@ pub fn run(a: GemmArgs) -> Result<()> {
     }
     println!(
         "peak = the square product at the same thread count; load average {}",
-        std::fs::read_to_string("/proc/loadavg")
-            .map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
-            .unwrap_or_else(|_| "unknown".into())
+        awmvs_bench::load::load_averages()
     );
     if let Some(path) = &a.json {
         let text = serde_json::to_string_pretty(&results)?;

@@ -75,12 +75,7 @@ pub fn run(a: KernelsArgs) -> Result<()> {
         });
         println!("GEMM peak at {threads} thread(s): {peak:.1} GFLOP/s");
     }
-    println!(
-        "load average {}",
-        std::fs::read_to_string("/proc/loadavg")
-            .map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
-            .unwrap_or_else(|_| "unknown".into())
-    );
+    println!("load average {}", awmvs_bench::load::load_averages());
     if let Some(path) = &a.json {
         let text = serde_json::to_string_pretty(&results)?;
         awmvs_io::write_atomic(path, |w| w.write_all(text.as_bytes()))
