@@ -5,6 +5,8 @@
 mod common;
 use common::{awmvs, check, text};
 
+use awmvs_viz::rerun;
+
 use rerun::StoreKind;
 use rerun::external::re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, LogMsg};
