@@ -120,19 +120,7 @@ pub fn load(dir: &Path, layout: &LayoutArgs) -> Result<awmvs_io::Scene> {
 /// Locates, loads and validates a scene; one error listing every problem.
 pub fn inspect(dir: &Path, layout: &LayoutArgs) -> Result<SceneSummary> {
     let scene = load(dir, layout)?;
-    match awmvs_io::validate(&scene) {
-        Ok(summary) => Ok(summary),
-        Err(problems) => {
-            let list: Vec<String> = problems.iter().map(|p| format!("  - {p}")).collect();
-            bail!(
-                "{} is not a valid scene ({} problem{}):\n{}",
-                dir.display(),
-                problems.len(),
-                if problems.len() == 1 { "" } else { "s" },
-                list.join("\n")
-            )
-        }
-    }
+    Ok(awmvs_pipeline::validate_scene(dir, &scene)?)
 }
 
 fn summary_json(s: &SceneSummary) -> serde_json::Value {

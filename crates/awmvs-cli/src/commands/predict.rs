@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use awmvs_core::DepthSampling;
 use awmvs_net::DeviceKind;
 use awmvs_net::predict::DepthMethod;
-use awmvs_pipeline::{PipelineConfig, PredictEvent, PredictRun, Weights};
+use awmvs_pipeline::{PipelineConfig, PredictRun, Progress, Weights};
 use std::path::{Path, PathBuf};
 
 /// Predict a depth and confidence map per view with the network (streaming over depth).
@@ -164,41 +164,8 @@ pub fn predict_scene(
     out: &Path,
     run: &PredictRun,
 ) -> Result<usize> {
-    let pb = progress::bar(0, "predict");
-    let mut per_view = 1u64;
-    let mut start = 0u64;
-    let mut todo = 0;
-    let n = awmvs_pipeline::predict_scene(scene, file, out, run, &mut |event| match event {
-        PredictEvent::Planned {
-            todo: t,
-            steps_per_view,
-            ..
-        } => {
-            todo = t;
-            per_view = steps_per_view as u64;
-            pb.set_length(t as u64 * per_view);
-        }
-        PredictEvent::ViewStarted { id, n } => {
-            pb.set_message(format!("view {id} ({}/{todo})", n + 1));
-            start = n as u64 * per_view;
-            pb.set_position(start);
-            crate::HEAP.reset_peak();
-        }
-        PredictEvent::Step { done } => pb.set_position(start + done as u64),
-        PredictEvent::ViewDone { id, seconds } => {
-            pb.set_position(start + per_view);
-            pb.suspend(|| {
-                tracing::debug!(
-                    "view {id}: {seconds:.1} s, peak heap {:.0} MiB",
-                    crate::HEAP.peak_bytes() as f64 / (1024.0 * 1024.0)
-                )
-            });
-        }
-        PredictEvent::ViewSkipped { why, .. } => {
-            pb.set_position(start + per_view);
-            pb.suspend(|| tracing::warn!("skipping: {why}"));
-        }
-    });
-    pb.finish_and_clear();
+    let mut bars = progress::Bars::new();
+    let n = awmvs_pipeline::predict_scene(scene, file, out, run, &mut |e| bars.predict(e));
+    bars.finish();
     Ok(n?)
 }

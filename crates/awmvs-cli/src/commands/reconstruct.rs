@@ -3,6 +3,7 @@
 use crate::progress;
 use anyhow::{Context, Result};
 use awmvs_fusion::{FusionConfig, FusionResult};
+use awmvs_pipeline::Progress;
 use std::path::Path;
 
 /// Predict depth maps and fuse them into a point cloud (predict + fuse, one config).
@@ -34,12 +35,12 @@ pub struct Args {
 
 /// [`awmvs_pipeline::fuse_folder`] with a progress bar.
 pub fn fuse_folder(out: &Path, cfg: &FusionConfig) -> Result<FusionResult> {
-    let pb = progress::bar(0, "fusing");
+    let mut bars = progress::Bars::new();
     let result =
-        awmvs_pipeline::fuse_folder(out, cfg, &|steps| pb.set_length(steps as u64), &|done| {
-            pb.set_position(done as u64)
+        awmvs_pipeline::fuse_folder(out, cfg, &|steps| bars.fuse_started(steps), &|done| {
+            bars.fuse_progress(done)
         });
-    pb.finish_and_clear();
+    bars.finish();
     result.with_context(|| format!("fusing the views of {}", out.display()))
 }
 

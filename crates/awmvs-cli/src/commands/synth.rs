@@ -93,23 +93,8 @@ pub fn run(args: Args) -> Result<()> {
 
 /// Generates and writes one scene, with a spinner; returns the scene for callers that go on.
 pub fn write_one(cfg: &SynthConfig, out: &Path) -> Result<awmvs_synth::SynthScene> {
-    let pb = progress::spinner("synth");
-    pb.set_message(format!(
-        "ray-tracing {} views at {}x{}",
-        cfg.num_views, cfg.width, cfg.height
-    ));
-    let scene = awmvs_synth::generate(cfg).context("generating the synthetic scene")?;
-    pb.set_message(format!("writing {}", out.display()));
-    awmvs_synth::write_scene(&scene, out, cfg)
-        .with_context(|| format!("writing {}", out.display()))?;
-    pb.finish_and_clear();
-    tracing::info!(
-        "wrote {} views at {}x{} (seed {}) to {}",
-        cfg.num_views,
-        cfg.width,
-        cfg.height,
-        cfg.seed,
-        out.display()
-    );
-    Ok(scene)
+    let mut bars = progress::Bars::new();
+    let scene = awmvs_pipeline::write_synth_scene(cfg, out, &mut bars);
+    bars.finish();
+    Ok(scene?)
 }

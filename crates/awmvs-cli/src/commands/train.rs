@@ -1,18 +1,11 @@
 //! `awmvs train`: train the network from a TOML config, with checkpoints, exact resume,
-//! metrics and curves in one run folder.
+//! metrics and curves in one run folder (set up by [`awmvs_pipeline::train`]).
 
 use crate::progress;
-use anyhow::{Context, Result, bail};
-use awmvs_net::DeviceKind;
-use awmvs_net::data::{CachedSource, DataError, SceneData, SceneSource, ValSplit};
-use awmvs_net::loss::LossKind;
-use awmvs_net::train::{
-    DataConfig, Event, RunOutcome, Split, SyntheticData, TrainConfig, TrainData, Trainer,
-};
-use awmvs_synth::SynthConfig;
-use rayon::prelude::*;
-use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use anyhow::{Context, Result};
+use awmvs_net::train::{Event, RunOutcome, Split};
+use awmvs_pipeline::train::{TrainOverrides, TrainSession, TrainStart, start_training};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Train the network from a TOML config (checkpoints, exact --resume, metrics, curves).
@@ -83,153 +76,24 @@ pub struct Args {
     pub val_every: Option<usize>,
 }
 
-/// Reads a training config, resolving relative data paths against the file's folder.
-pub fn load_config(path: &Path) -> Result<TrainConfig> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut cfg =
-        TrainConfig::from_toml(&text).with_context(|| format!("in {}", path.display()))?;
-    cfg.resolve_paths(path.parent().unwrap_or(Path::new(".")));
-    Ok(cfg)
-}
-
 impl Args {
-    fn apply_overrides(&self, cfg: &mut TrainConfig) -> Result<()> {
-        macro_rules! set {
-            ($field:expr, $value:expr) => {
-                if let Some(v) = $value {
-                    $field = v;
-                }
-            };
+    fn overrides(&self) -> TrainOverrides {
+        TrainOverrides {
+            epochs: self.epochs,
+            steps_per_epoch: self.steps_per_epoch,
+            lr: self.lr,
+            batch_size: self.batch_size,
+            views: self.views,
+            crop_width: self.width,
+            crop_height: self.height,
+            depth_num: self.depth_num,
+            loss: self.loss.clone(),
+            seed: self.seed,
+            device: self.device.clone(),
+            checkpoint_every: self.checkpoint_every,
+            val_every: self.val_every,
         }
-        set!(cfg.epochs, self.epochs);
-        set!(cfg.steps_per_epoch, self.steps_per_epoch);
-        set!(cfg.optim.lr, self.lr);
-        set!(cfg.optim.batch_size, self.batch_size);
-        set!(cfg.sample.views, self.views);
-        set!(cfg.sample.crop_width, self.width);
-        set!(cfg.sample.crop_height, self.height);
-        set!(cfg.net.num_hypotheses_train, self.depth_num);
-        set!(cfg.seed, self.seed);
-        set!(cfg.checkpoint_every, self.checkpoint_every);
-        set!(cfg.val_every, self.val_every);
-        if let Some(l) = &self.loss {
-            cfg.loss.kind = parse_loss(l)?;
-        }
-        if let Some(d) = &self.device {
-            cfg.device = d.parse::<DeviceKind>()?;
-        }
-        Ok(())
     }
-}
-
-fn parse_loss(name: &str) -> Result<LossKind> {
-    let all = [
-        LossKind::L1,
-        LossKind::Ce,
-        LossKind::CeOffset,
-        LossKind::Wasserstein,
-        LossKind::AdaptiveWasserstein,
-    ];
-    all.into_iter().find(|k| k.name() == name).with_context(|| {
-        format!(
-            "unknown loss `{name}`: expected one of {}",
-            all.map(LossKind::name).join(", ")
-        )
-    })
-}
-
-/// The generator config of the synthetic data: the user's `data.synth` table over the
-/// generator's defaults, with the image size defaulting to the crop and the number of views to
-/// two more than a sample uses (so references have sources to spare).
-pub fn synth_config(data: &SyntheticData, cfg: &TrainConfig) -> Result<SynthConfig> {
-    if data.synth.contains_key("seed") {
-        bail!(
-            "data.synth.seed is not used: scene k is generated with a seed derived from data.seed and k; set data.seed instead"
-        );
-    }
-    let mut table = data.synth.clone();
-    let mut default = |key: &str, v: usize| {
-        table
-            .entry(key.to_string())
-            .or_insert(toml::Value::Integer(v as i64));
-    };
-    default("width", cfg.sample.crop_width);
-    default("height", cfg.sample.crop_height);
-    default("num_views", cfg.sample.views + 2);
-    let synth: SynthConfig = toml::Value::Table(table)
-        .try_into()
-        .context("in data.synth (the fields of `awmvs synth --config`)")?;
-    synth.validate().context("in data.synth")?;
-    Ok(synth)
-}
-
-/// The effective `data.synth` table: every generator field, without the per-scene seed.
-fn synth_table(synth: &SynthConfig) -> Result<toml::Table> {
-    let mut table = toml::Table::try_from(synth).context("serialising the synth config")?;
-    table.remove("seed");
-    Ok(table)
-}
-
-/// A synthetic scene in the training format: every view has exact GT depth.
-pub fn scene_data(s: awmvs_synth::SynthScene, name: String) -> SceneData {
-    SceneData::with_gt(
-        name,
-        &s.cameras,
-        s.images,
-        s.depths,
-        &s.depth_ranges,
-        &s.pairs,
-    )
-}
-
-/// `num_scenes` synthetic scenes generated on first use (scene k from `scene_seed(seed, k)`).
-fn synthetic_source(data: &SyntheticData, synth: SynthConfig) -> Arc<dyn SceneSource> {
-    let base = data.seed;
-    Arc::new(CachedSource::new(data.num_scenes, move |k| {
-        let cfg = SynthConfig {
-            seed: awmvs_synth::scene_seed(base, k),
-            ..synth.clone()
-        };
-        let scene = awmvs_synth::generate(&cfg)
-            .map_err(|e| DataError::Sample(format!("synthetic scene {k}: {e}")))?;
-        Ok(scene_data(
-            scene,
-            format!("synthetic scene {k} (seed {})", cfg.seed),
-        ))
-    }))
-}
-
-/// The scenes of `cfg.data` and its validation split; synthetic configs get their effective
-/// generator table written back into `cfg`.
-pub(crate) fn source(cfg: &mut TrainConfig) -> Result<(Arc<dyn SceneSource>, ValSplit)> {
-    if let DataConfig::Synthetic(data) = &cfg.data {
-        let synth = synth_config(data, cfg)?;
-        let source = synthetic_source(data, synth.clone());
-        let split = data.val;
-        if let DataConfig::Synthetic(d) = &mut cfg.data {
-            d.synth = synth_table(&synth)?;
-        }
-        return Ok((source, split));
-    }
-    Ok(TrainData::folder_source(&cfg.data)?)
-}
-
-/// Loads (or generates) every scene, in parallel, with a progress bar.
-pub(crate) fn load_all(source: &Arc<dyn SceneSource>) -> Result<()> {
-    let n = source.len();
-    let pb = progress::bar(n as u64, "scenes");
-    (0..n)
-        .into_par_iter()
-        .map(|k| {
-            let r = source.scene(k).map(|_| ());
-            pb.inc(1);
-            r
-        })
-        .collect::<Result<Vec<()>, DataError>>()
-        .context("loading the training scenes")?;
-    pb.finish_and_clear();
-    Ok(())
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -308,43 +172,31 @@ pub(crate) fn observe(
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let (mut cfg, run_dir) = match &args.resume {
-        Some(run) => {
-            let cfg = match &args.config {
-                Some(p) => load_config(p)?,
-                None => Trainer::saved_config(run)?,
-            };
-            (cfg, run.clone())
-        }
-        None => {
-            let path = args
+    let start = match &args.resume {
+        Some(run) => TrainStart::Resume {
+            run: run.clone(),
+            config: args.config.clone(),
+        },
+        None => TrainStart::New {
+            config: args
                 .config
-                .as_ref()
-                .context("--config is required for a new run")?;
-            let out = match &args.out {
-                Some(o) => o.clone(),
-                None => {
-                    let stem = path
-                        .file_stem()
-                        .map_or("train".into(), |s| s.to_string_lossy().into_owned());
-                    PathBuf::from("runs").join(stem)
-                }
-            };
-            (load_config(path)?, out)
-        }
+                .clone()
+                .context("--config is required for a new run")?,
+            out: args.out.clone(),
+            init: args.init.clone(),
+        },
     };
-    args.apply_overrides(&mut cfg)?;
-    let (source, split) = source(&mut cfg)?;
-    cfg.validate()?;
-    load_all(&source)?;
-    let data = TrainData::from_source(source, split, &cfg)?;
-    let (n_train, n_val) = (data.train.len(), data.val.len());
-    let mut trainer = match &args.resume {
-        Some(_) => Trainer::resume(cfg, &run_dir, data)
-            .with_context(|| format!("resuming {}", run_dir.display()))?,
-        None => Trainer::new(cfg, &run_dir, data, args.init.as_deref())
-            .with_context(|| format!("starting a run in {}", run_dir.display()))?,
-    };
+    let pb = progress::bar(0, "scenes");
+    let session = start_training(&start, &args.overrides(), &|total| {
+        pb.set_length(total as u64);
+        pb.inc(1);
+    })?;
+    pb.finish_and_clear();
+    let TrainSession {
+        mut trainer,
+        run_dir,
+        samples: (n_train, n_val),
+    } = session;
     let until = args.steps.unwrap_or_else(|| trainer.total_steps());
     let start = trainer.step();
     tracing::info!(

@@ -4,7 +4,8 @@
 //! `data.synth` is in `awmvs train`), so that a partial `[eval.points]` does not fall back to
 //! DTU's millimetre defaults; `DIR/ablate.toml` records every table filled in.
 
-use anyhow::{Context, Result, bail, ensure};
+use crate::PipelineError;
+use crate::error::{Context, ensure};
 use awmvs_core::DepthSampling;
 use awmvs_eval::{DepthEvalConfig, PointEvalConfig};
 use awmvs_fusion::FusionConfig;
@@ -15,6 +16,8 @@ use awmvs_synth::SynthConfig;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+
+type Result<T, E = PipelineError> = std::result::Result<T, E>;
 
 /// The whole ablation. Every field has a default; unknown fields are an error.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -239,56 +242,58 @@ impl AblateConfig {
 
     /// Checks seeds and variants, naming the field.
     pub fn validate(&self) -> Result<()> {
-        ensure!(!self.seeds.is_empty(), "seeds: list at least one seed");
+        ensure(!self.seeds.is_empty(), || {
+            "seeds: list at least one seed".into()
+        })?;
         let mut seeds = self.seeds.clone();
         seeds.sort_unstable();
         seeds.dedup();
-        ensure!(
-            seeds.len() == self.seeds.len(),
-            "seeds: {:?} lists a seed twice",
-            self.seeds
-        );
-        ensure!(!self.variants.is_empty(), "variants: list at least one");
+        ensure(seeds.len() == self.seeds.len(), || {
+            format!("seeds: {:?} lists a seed twice", self.seeds)
+        })?;
+        ensure(!self.variants.is_empty(), || {
+            "variants: list at least one".into()
+        })?;
         for (i, v) in self.variants.iter().enumerate() {
-            ensure!(
+            ensure(
                 !v.name.is_empty()
                     && v.name
                         .chars()
                         .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-'),
-                "variants[{i}].name `{}`: use letters, digits, `_` and `-` (it names folders)",
-                v.name
-            );
-            ensure!(
-                self.variants[..i].iter().all(|w| w.name != v.name),
-                "variants: the name `{}` is used twice",
-                v.name
-            );
+                || {
+                    format!(
+                        "variants[{i}].name `{}`: use letters, digits, `_` and `-` (it names folders)",
+                        v.name
+                    )
+                },
+            )?;
+            ensure(self.variants[..i].iter().all(|w| w.name != v.name), || {
+                format!("variants: the name `{}` is used twice", v.name)
+            })?;
             if v.loss == LossKind::CeOffset && !v.use_offset {
-                bail!(
+                return Err(PipelineError::Invalid(format!(
                     "variants[{i}] ({}): loss ce_offset trains the offset head; it needs use_offset = true (CE without offsets is loss = \"ce\")",
                     v.name
-                );
+                )));
             }
             if v.train.contains_key("seed") {
-                bail!(
+                return Err(PipelineError::Invalid(format!(
                     "variants[{i}].train.seed: the training seed comes from `seeds`, the same for every variant"
-                );
+                )));
             }
             if let Some(t) = &v.tables {
-                ensure!(
-                    t.iter().all(|n| *n == 3 || *n == 4),
-                    "variants[{i}].tables {t:?}: only 3 and 4 (the paper's ablation tables)"
-                );
+                ensure(t.iter().all(|n| *n == 3 || *n == 4), || {
+                    format!(
+                        "variants[{i}].tables {t:?}: only 3 and 4 (the paper's ablation tables)"
+                    )
+                })?;
             }
         }
-        ensure!(
-            self.eval.num_scenes > 0,
-            "eval.num_scenes: at least 1 held-out scene"
-        );
+        ensure(self.eval.num_scenes > 0, || {
+            "eval.num_scenes: at least 1 held-out scene".into()
+        })?;
         if self.eval.synth.contains_key("seed") {
-            bail!(
-                "eval.synth.seed is not used: held-out scene k is generated with a seed derived from eval.seed and k; set eval.seed instead"
-            );
+            return Err(PipelineError::Invalid("eval.synth.seed is not used: held-out scene k is generated with a seed derived from eval.seed and k; set eval.seed instead".into()));
         }
         Ok(())
     }
@@ -381,11 +386,12 @@ impl AblateConfig {
         let depth = overlay(&depth_default, &e.depth, "eval.depth")?;
         depth.validate().context("in eval.depth")?;
         for k in [1.0, 3.0] {
-            ensure!(
-                depth.interval_multiples.contains(&k),
-                "eval.depth.interval_multiples {:?} must contain {k} (the tables report within 1 and 3 intervals)",
-                depth.interval_multiples
-            );
+            ensure(depth.interval_multiples.contains(&k), || {
+                format!(
+                    "eval.depth.interval_multiples {:?} must contain {k} (the tables report within 1 and 3 intervals)",
+                    depth.interval_multiples
+                )
+            })?;
         }
         let points_default = PointEvalConfig {
             downsample: 0.01,
@@ -398,41 +404,47 @@ impl AblateConfig {
         points.validate().context("in eval.points")?;
 
         // Depth maps must come out at the GT's size: no shrink, no crop.
-        ensure!(
+        ensure(
             synth.width.is_multiple_of(4) && synth.height.is_multiple_of(4),
-            "eval.synth: {}x{} must be multiples of 4 (the network's input; depth maps are compared at the GT's size)",
-            synth.width,
-            synth.height
-        );
-        ensure!(
+            || {
+                format!(
+                    "eval.synth: {}x{} must be multiples of 4 (the network's input; depth maps are compared at the GT's size)",
+                    synth.width, synth.height
+                )
+            },
+        )?;
+        ensure(
             predict.max_width >= synth.width && predict.max_height >= synth.height,
-            "eval.predict.max_width x max_height ({}x{}) is smaller than the held-out scenes ({}x{}): depth maps would not match the GT's size",
-            predict.max_width,
-            predict.max_height,
-            synth.width,
-            synth.height
-        );
-        ensure!(
-            predict.views <= synth.num_views,
-            "eval.predict.views = {} but the held-out scenes have {} views",
-            predict.views,
-            synth.num_views
-        );
+            || {
+                format!(
+                    "eval.predict.max_width x max_height ({}x{}) is smaller than the held-out scenes ({}x{}): depth maps would not match the GT's size",
+                    predict.max_width, predict.max_height, synth.width, synth.height
+                )
+            },
+        )?;
+        ensure(predict.views <= synth.num_views, || {
+            format!(
+                "eval.predict.views = {} but the held-out scenes have {} views",
+                predict.views, synth.num_views
+            )
+        })?;
         if let DataConfig::Synthetic(d) = &t.data {
-            ensure!(
-                d.seed != e.seed,
-                "eval.seed = {} equals train.data.seed: the held-out scenes would be training scenes",
-                e.seed
-            );
+            ensure(d.seed != e.seed, || {
+                format!(
+                    "eval.seed = {} equals train.data.seed: the held-out scenes would be training scenes",
+                    e.seed
+                )
+            })?;
             let train_seeds: std::collections::HashSet<u64> = (0..d.num_scenes)
                 .map(|k| awmvs_synth::scene_seed(d.seed, k))
                 .collect();
             for k in 0..e.num_scenes {
                 let s = awmvs_synth::scene_seed(e.seed, k);
-                ensure!(
-                    !train_seeds.contains(&s),
-                    "held-out scene {k} (seed {s}) is also a training scene: choose another eval.seed"
-                );
+                ensure(!train_seeds.contains(&s), || {
+                    format!(
+                        "held-out scene {k} (seed {s}) is also a training scene: choose another eval.seed"
+                    )
+                })?;
             }
         }
         let settings = EvalSettings {
@@ -525,7 +537,7 @@ train = { optim = { lr = 0.0005 } }
     #[test]
     fn bad_configs_name_the_field() {
         let e = AblateConfig::from_toml("sedes = [1]", Path::new(".")).unwrap_err();
-        assert!(format!("{e:#}").contains("sedes"), "{e:#}");
+        assert!(e.chain().contains("sedes"), "{}", e.chain());
         let cfg = AblateConfig::from_toml(
             "[[variants]]\nname = \"x\"\nloss = \"ce_offset\"\nuse_offset = false",
             Path::new("."),
@@ -537,7 +549,7 @@ train = { optim = { lr = 0.0005 } }
         cfg.eval
             .points
             .insert("max_dst".into(), toml::Value::Float(1.0));
-        let e = format!("{:#}", cfg.resolve_eval().unwrap_err());
+        let e = cfg.resolve_eval().unwrap_err().chain();
         assert!(e.contains("max_dst"), "{e}");
     }
 

@@ -1,7 +1,7 @@
 //! Per-run results (`eval.json`), their aggregation over seeds, `report.md` and `ablation.png`.
 
 use super::config::{AblateConfig, EvalSettings, Variant, sampling_name};
-use anyhow::{Result, anyhow};
+use crate::PipelineError;
 use awmvs_net::train::{Bar, BarPanel, DataConfig};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -172,6 +172,34 @@ pub struct Provenance {
     pub command: String,
     pub commit: String,
     pub out: PathBuf,
+}
+
+/// `git rev-parse HEAD` of the working directory, with `(dirty)` for uncommitted changes to
+/// tracked files; the report says when it cannot tell.
+pub fn commit() -> String {
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    match git(&["rev-parse", "HEAD"]) {
+        Some(hash) => {
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
+                .is_some_and(|s| !s.is_empty());
+            format!(
+                "{hash}{} (awmvs {})",
+                if dirty { " (dirty)" } else { "" },
+                env!("CARGO_PKG_VERSION")
+            )
+        }
+        None => format!(
+            "unknown: not run inside a git checkout (awmvs {})",
+            env!("CARGO_PKG_VERSION")
+        ),
+    }
 }
 
 /// `report.md`.
@@ -385,7 +413,7 @@ pub fn markdown(
 }
 
 /// `ablation.png`: one panel per metric, a bar per variant with a ± std whisker.
-pub fn draw_chart(path: &Path, summaries: &[VariantSummary]) -> Result<()> {
+pub fn draw_chart(path: &Path, summaries: &[VariantSummary]) -> Result<(), PipelineError> {
     let panels: Vec<BarPanel> = METRICS
         .iter()
         .map(|(key, _, title)| BarPanel {
@@ -410,7 +438,7 @@ pub fn draw_chart(path: &Path, summaries: &[VariantSummary]) -> Result<()> {
                 .collect(),
         })
         .collect();
-    awmvs_net::train::draw_bars(path, &panels, 3).map_err(|e| anyhow!(e))
+    Ok(awmvs_net::train::draw_bars(path, &panels, 3)?)
 }
 
 #[cfg(test)]
