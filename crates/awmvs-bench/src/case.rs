@@ -5,7 +5,7 @@
 use crate::BenchError;
 use crate::memory::{heap_peak_mb, peak_rss_mb};
 use crate::report::Kind;
-use crate::trace::{Trace, infer};
+use crate::trace::Trace;
 use awmvs_core::alloc::CountingAlloc;
 use awmvs_core::{Camera, DMat3, DVec3};
 use awmvs_net::burn::tensor::{Device, Tensor, TensorData};
@@ -204,6 +204,42 @@ pub fn measure_in_pool(cfg: &CaseConfig, heap: &CountingAlloc) -> Result<CaseOut
         .build()
         .map_err(BenchError::Pool)?;
     pool.install(|| measure(cfg, heap))
+}
+
+/// One streaming pass (or its first `max_slices` slices), traced step by step if asked;
+/// returns the pass's peak live heap in bytes (tracing resets the peak window at every step, so
+/// that each row has its own step's peak).
+pub(crate) fn infer(
+    net: &AwmvsNet,
+    batch: &MvsBatch,
+    d: usize,
+    cfg: &CaseConfig,
+    heap: &CountingAlloc,
+    mut trace: Option<&mut Trace>,
+) -> Result<usize, BenchError> {
+    heap.reset_peak();
+    let mut peak = 0;
+    let mut s = net.streaming(batch)?;
+    let limit = cfg.max_slices.unwrap_or(usize::MAX);
+    while s.slices_done() < limit && s.step() {
+        if let Some(t) = trace.as_deref_mut() {
+            t.row(heap, d, &s.steps_done())?;
+            peak = peak.max(heap.reset_peak());
+        }
+    }
+    if s.is_done() {
+        let depth = s.finish()?.depth.into_data();
+        if depth.num_elements() != cfg.height * cfg.width {
+            return Err(BenchError::Failed(format!(
+                "inference returned {} depths",
+                depth.num_elements()
+            )));
+        }
+        if let Some(t) = trace {
+            t.row(heap, d, &"end")?;
+        }
+    }
+    Ok(peak.max(heap.peak_bytes()))
 }
 
 #[cfg(test)]

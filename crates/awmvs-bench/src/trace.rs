@@ -1,10 +1,8 @@
-//! A streaming pass, traced step by step (`--trace`).
+//! The `--trace` TSV: one row of memory figures per streaming step.
 
 use crate::BenchError;
-use crate::case::CaseConfig;
 use crate::memory::{mib, peak_rss_mb, rss_now_mb};
 use awmvs_core::alloc::CountingAlloc;
-use awmvs_net::{AwmvsNet, MvsBatch};
 use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
@@ -32,7 +30,7 @@ impl Trace {
     }
 
     /// Writes the row of the step that just ended (the caller starts the next peak window).
-    fn row(
+    pub(crate) fn row(
         &mut self,
         heap: &CountingAlloc,
         d: usize,
@@ -51,40 +49,4 @@ impl Trace {
         self.out.flush()?;
         Ok(())
     }
-}
-
-/// One streaming pass (or its first `max_slices` slices), traced step by step if asked;
-/// returns the pass's peak live heap in bytes (tracing resets the peak window at every step, so
-/// that each row has its own step's peak).
-pub(crate) fn infer(
-    net: &AwmvsNet,
-    batch: &MvsBatch,
-    d: usize,
-    cfg: &CaseConfig,
-    heap: &CountingAlloc,
-    mut trace: Option<&mut Trace>,
-) -> Result<usize, BenchError> {
-    heap.reset_peak();
-    let mut peak = 0;
-    let mut s = net.streaming(batch)?;
-    let limit = cfg.max_slices.unwrap_or(usize::MAX);
-    while s.slices_done() < limit && s.step() {
-        if let Some(t) = trace.as_deref_mut() {
-            t.row(heap, d, &s.steps_done())?;
-            peak = peak.max(heap.reset_peak());
-        }
-    }
-    if s.is_done() {
-        let depth = s.finish()?.depth.into_data();
-        if depth.num_elements() != cfg.height * cfg.width {
-            return Err(BenchError::Failed(format!(
-                "inference returned {} depths",
-                depth.num_elements()
-            )));
-        }
-        if let Some(t) = trace {
-            t.row(heap, d, &"end")?;
-        }
-    }
-    Ok(peak.max(heap.peak_bytes()))
 }

@@ -138,7 +138,7 @@ pub fn range_depths(
     let mut z: Vec<f64> = match which {
         RangePoints::Observed => visible
             .iter()
-            .map(|&i| camera.world_to_camera(positions[i as usize]).z)
+            .map(|&i| camera.cam_from_world(positions[i as usize]).z)
             .collect(),
         RangePoints::Frustum => {
             let (w, h) = (size.0 as f64 - 0.5, size.1 as f64 - 0.5);
@@ -262,7 +262,7 @@ pub fn plan_import(
         visible.sort_unstable();
         visible.dedup();
         visible.retain(|&i| {
-            let front = camera.world_to_camera(positions[i as usize]).z > 0.0;
+            let front = camera.cam_from_world(positions[i as usize]).z > 0.0;
             behind += usize::from(!front);
             front
         });

@@ -95,7 +95,7 @@ fn imports_the_gt_cameras_depth_ranges_and_pairs() {
         // ⌊n·p⌋ of the sorted list), widened by 5% of the width each side, recomputed here.
         let mut z: Vec<f64> = f.written.visible[v]
             .iter()
-            .map(|&i| want.world_to_camera(f.written.points[i as usize]).z)
+            .map(|&i| want.cam_from_world(f.written.points[i as usize]).z)
             .collect();
         z.sort_by(f64::total_cmp);
         let n = z.len();

@@ -173,17 +173,17 @@ impl Camera {
         self.r.row(2)
     }
 
-    pub fn world_to_camera(&self, x_world: DVec3) -> DVec3 {
+    pub fn cam_from_world(&self, x_world: DVec3) -> DVec3 {
         self.r * x_world + self.t
     }
 
-    pub fn camera_to_world(&self, x_cam: DVec3) -> DVec3 {
+    pub fn world_from_cam(&self, x_cam: DVec3) -> DVec3 {
         self.r.transpose() * (x_cam - self.t)
     }
 
     /// Pixel and z-depth of a world point; `None` if it is not in front of the camera.
     pub fn project(&self, x_world: DVec3) -> Option<(DVec2, f64)> {
-        let xc = self.world_to_camera(x_world);
+        let xc = self.cam_from_world(x_world);
         if xc.z <= 0.0 {
             return None;
         }
@@ -204,7 +204,7 @@ impl Camera {
 
     /// World point at z-depth `depth` through pixel `pixel`.
     pub fn back_project(&self, pixel: DVec2, depth: f64) -> DVec3 {
-        self.camera_to_world(self.back_project_camera(pixel, depth))
+        self.world_from_cam(self.back_project_camera(pixel, depth))
     }
 
     /// The camera of the same view after resizing the image from `from` to `to` pixels
@@ -246,23 +246,28 @@ impl Camera {
         }
     }
 
-    /// Pose of `other` relative to `self`: `(R_rel, t_rel)` with `X_other = R_rel X_self + t_rel`.
+    /// Pose of `other` relative to `self`, `other_from_self`: `(R, t)` with
+    /// `X_other = R X_self + t` (camera frames).
     pub fn relative_pose_to(&self, other: &Camera) -> (DMat3, DVec3) {
-        let r_rel = other.r * self.r.transpose();
-        (r_rel, other.t - r_rel * self.t)
+        let r_other_from_self = other.r * self.r.transpose();
+        (r_other_from_self, other.t - r_other_from_self * self.t)
     }
 }
 
 /// The homography induced by the fronto-parallel plane `z = depth` of the reference camera:
 /// maps a homogeneous reference pixel to the homogeneous pixel of the same plane point in `src`.
 ///
-/// `H = K_s (R_rel + t_rel nᵀ / d) K_r⁻¹` with `n = (0, 0, 1)`.
+/// `H = K_s (R + t nᵀ / d) K_r⁻¹` with `(R, t)` = src_from_ref and `n = (0, 0, 1)`.
 pub fn plane_homography(reference: &Camera, src: &Camera, depth: f64) -> DMat3 {
-    let (r_rel, t_rel) = reference.relative_pose_to(src);
+    let (r_src_from_ref, t_src_from_ref) = reference.relative_pose_to(src);
     let n_over_d = DVec3::new(0.0, 0.0, 1.0 / depth);
     // t nᵀ has columns t·n_j.
-    let tn = DMat3::from_cols(t_rel * n_over_d.x, t_rel * n_over_d.y, t_rel * n_over_d.z);
-    src.k * (r_rel + tn) * reference.k_inv
+    let tn = DMat3::from_cols(
+        t_src_from_ref * n_over_d.x,
+        t_src_from_ref * n_over_d.y,
+        t_src_from_ref * n_over_d.z,
+    );
+    src.k * (r_src_from_ref + tn) * reference.k_inv
 }
 
 /// The rotation of a quaternion `(qw, qx, qy, qz)` after normalising it (COLMAP's

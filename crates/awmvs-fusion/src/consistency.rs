@@ -43,19 +43,19 @@ pub struct RoundTrip {
 /// into two affine maps, so that each pixel costs two 3x3 products and one bilinear sample.
 #[derive(Debug, Clone, Copy)]
 pub struct PairGeometry {
-    /// Reference camera frame → source homogeneous pixel: `K_s (R_rs x + t_rs)`.
+    /// Reference camera frame → source homogeneous pixel: `K_s (R_rs x + t_src_from_ref)`.
     fwd: DMat3,
     fwd_t: DVec3,
-    /// z in the source camera frame: third row of `R_rs`, and `t_rs.z`.
+    /// z in the source camera frame: third row of `R_rs`, and `t_src_from_ref.z`.
     fwd_z: DVec3,
     fwd_tz: f64,
     /// Third row of `K_s⁻¹`: the z of the source ray of a pixel `(u, v, 1)`.
     inv_z: DVec3,
     /// Source pixel `(u, v, 1)` → reference homogeneous pixel, per unit of `d_src / ray.z`:
-    /// `K_r R_sr K_s⁻¹`, and the constant `K_r t_sr`.
+    /// `K_r R_sr K_s⁻¹`, and the constant `K_r t_ref_from_src`.
     back: DMat3,
     back_t: DVec3,
-    /// z in the reference camera frame: third row of `R_sr K_s⁻¹`, and `t_sr.z`.
+    /// z in the reference camera frame: third row of `R_sr K_s⁻¹`, and `t_ref_from_src.z`.
     back_z: DVec3,
     back_tz: f64,
     /// `inv_z == (0, 0, 1)` (every `K` with last row `0 0 1`): source rays have z = 1.
@@ -64,22 +64,22 @@ pub struct PairGeometry {
 
 impl PairGeometry {
     pub fn new(reference: &Camera, source: &Camera) -> Self {
-        let (r_rs, t_rs) = reference.relative_pose_to(source);
-        let (r_sr, t_sr) = source.relative_pose_to(reference);
+        let (r_src_from_ref, t_src_from_ref) = reference.relative_pose_to(source);
+        let (r_ref_from_src, t_ref_from_src) = source.relative_pose_to(reference);
         let k_s = source.k();
         let k_s_inv = source.k_inv();
         let k_r = reference.k();
-        let r_sr_kinv = r_sr * k_s_inv;
+        let r_ref_from_src_kinv = r_ref_from_src * k_s_inv;
         Self {
-            fwd: k_s * r_rs,
-            fwd_t: k_s * t_rs,
-            fwd_z: r_rs.row(2),
-            fwd_tz: t_rs.z,
+            fwd: k_s * r_src_from_ref,
+            fwd_t: k_s * t_src_from_ref,
+            fwd_z: r_src_from_ref.row(2),
+            fwd_tz: t_src_from_ref.z,
             inv_z: k_s_inv.row(2),
-            back: k_r * r_sr_kinv,
-            back_t: k_r * t_sr,
-            back_z: r_sr_kinv.row(2),
-            back_tz: t_sr.z,
+            back: k_r * r_ref_from_src_kinv,
+            back_t: k_r * t_ref_from_src,
+            back_z: r_ref_from_src_kinv.row(2),
+            back_tz: t_ref_from_src.z,
             unit_ray_z: k_s_inv.row(2) == DVec3::Z,
         }
     }
@@ -575,7 +575,7 @@ mod tests {
         // The source sees the plane z = 4 (world); its depth map is exact.
         let depth_b = DepthMap::from_fn(160, 120, |c, r| {
             let ray = b.back_project(DVec2::new(c as f64, r as f64), 1.0) - b.center();
-            ((4.0 - b.center().z) / ray.z * b.world_to_camera(b.center() + ray).z) as f32
+            ((4.0 - b.center().z) / ray.z * b.cam_from_world(b.center() + ray).z) as f32
         });
         let g = PairGeometry::new(&a, &b);
         let x_ref = a.back_project_camera(DVec2::new(70.0, 50.0), 4.0);

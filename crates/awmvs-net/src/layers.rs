@@ -3,7 +3,6 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::{GroupNorm, GroupNormConfig, PaddingConfig2d};
-use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Tensor};
 
 /// GroupNorm with D²HC's group count `max(1, C/8)`, eps 1e-5, affine.
@@ -69,13 +68,4 @@ impl DeconvGnRelu {
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         crate::kernels::group_norm(&self.gn, self.conv.forward(x), true)
     }
-}
-
-/// `tanh(x)` as `2·σ(2x) − 1`: the same function, but burn-flex's fused sigmoid is ~3x faster
-/// than its scalar `tanh` (which dominates the ConvLSTM gates on the CPU otherwise).
-///
-/// # Shapes
-/// any shape → the same shape
-pub fn tanh<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    sigmoid(x.mul_scalar(2.0)).mul_scalar(2.0).sub_scalar(1.0)
 }

@@ -1,7 +1,7 @@
 //! Plane-sweep warping of source features onto the reference view, in pixel coordinates.
 //!
 //! Reference pixel `(u, v)` (centres at integers) at the fronto-parallel plane `z_ref = d` maps to
-//! `p = K_s (R_rel K_r⁻¹ [u, v, 1]ᵀ · d + t_rel) = a(u, v)·d + b`, `(u_s, v_s) = p_xy / p_z`.
+//! `p = K_s (R_src_from_ref K_r⁻¹ [u, v, 1]ᵀ · d + t_src_from_ref) = a(u, v)·d + b`, `(u_s, v_s) = p_xy / p_z`.
 //! `a` and `b` depend only on the camera pair, so they are computed once per sample (in f64 on
 //! the host) and each slice costs one multiply-add, one division and one bilinear sample.
 //! Sampling is bilinear with zeros outside, i.e. `grid_sample(align_corners = true)` with
@@ -21,9 +21,9 @@ const OUTSIDE: f32 = -4.0;
 /// The per-pixel projection coefficients of one camera pair: `p(d) = a·d + b`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ProjectionRays {
-    /// `a(u, v) = K_s R_rel K_r⁻¹ [u, v, 1]ᵀ`, row-major over the reference pixels.
+    /// `a(u, v) = K_s R_src_from_ref K_r⁻¹ [u, v, 1]ᵀ`, row-major over the reference pixels.
     pub a: Vec<DVec3>,
-    /// `b = K_s t_rel`.
+    /// `b = K_s t_src_from_ref`.
     pub b: DVec3,
     pub height: usize,
     pub width: usize,
@@ -32,9 +32,9 @@ pub struct ProjectionRays {
 impl ProjectionRays {
     /// Coefficients for every pixel of a `height`x`width` reference image.
     pub fn new(reference: &Camera, src: &Camera, height: usize, width: usize) -> Self {
-        let (r_rel, t_rel) = reference.relative_pose_to(src);
-        let m = src.k() * r_rel * reference.k_inv();
-        let b = src.k() * t_rel;
+        let (r_src_from_ref, t_src_from_ref) = reference.relative_pose_to(src);
+        let m = src.k() * r_src_from_ref * reference.k_inv();
+        let b = src.k() * t_src_from_ref;
         let mut a = Vec::with_capacity(height * width);
         for v in 0..height {
             for u in 0..width {

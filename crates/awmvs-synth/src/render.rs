@@ -94,7 +94,7 @@ pub fn render_view(
                 let d0 = ray_dir(cam, c as f64, r as f64);
                 let (mut acc, t0) = shade(world, cfg, o, d0);
                 let depth = t0.map_or(0.0, |t| {
-                    let z = cam.world_to_camera(o + d0 * t).z;
+                    let z = cam.cam_from_world(o + d0 * t).z;
                     if z > 0.0 { z as f32 } else { 0.0 }
                 });
                 for s in 1..spp {

@@ -291,7 +291,7 @@ fn thin_rod_depth_is_the_analytic_ray_cylinder_hit() {
                 let t = (-qb - (qb * qb - qa * qc).sqrt()) / qa;
                 let p = o + ray * t;
                 assert!((0.0..=length).contains(&(p - base).dot(axis)));
-                let z = cam.world_to_camera(p).z;
+                let z = cam.cam_from_world(p).z;
                 let d = f64::from(*s.depths[v].at(c, r));
                 assert!(
                     (d - z).abs() < 1e-6 * z,

@@ -176,7 +176,7 @@ fn exact_agreement(s: &SynthScene, c: &SynthConfig, a: usize, b: usize) -> f64 {
             let o = cb.center();
             let dir = (cb.back_project(px, 1.0) - o).normalize();
             if let Some(hit) = world.trace(o, dir, f64::INFINITY) {
-                let zb = cb.world_to_camera(o + dir * hit.hit.t).z;
+                let zb = cb.cam_from_world(o + dir * hit.hit.t).z;
                 if (zb - z).abs() <= 1e-5 * z {
                     ok += 1;
                 }

@@ -39,7 +39,7 @@ fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + exp_f32(-x))
 }
 
-/// `tanh(x) = 2·σ(2x) − 1` (as the network's `layers::tanh`).
+/// `tanh(x) = 2·σ(2x) − 1` (as the burn fallback's `tanh` in `kernels`).
 #[inline(always)]
 fn tanh(x: f32) -> f32 {
     2.0 * sigmoid(2.0 * x) - 1.0

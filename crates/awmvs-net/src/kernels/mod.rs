@@ -297,8 +297,8 @@ pub fn lstm_update(gates: Tensor<4>, c: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
     let n = four_c / 4;
     let gate = |k: usize| gates.clone().narrow(1, k * n, n);
     let (i, f, o, g) = (gate(0), gate(1), gate(2), gate(3));
-    let c_next = sigmoid(f) * c + sigmoid(i) * crate::layers::tanh(g);
-    let h_next = sigmoid(o) * crate::layers::tanh(c_next.clone());
+    let c_next = sigmoid(f) * c + sigmoid(i) * tanh(g);
+    let h_next = sigmoid(o) * tanh(c_next.clone());
     (h_next, c_next)
 }
 
@@ -338,4 +338,13 @@ pub fn group_norm(gn: &GroupNorm, x: Tensor<4>, relu: bool) -> Tensor<4> {
     } else {
         y
     }
+}
+
+/// `tanh(x)` as `2·σ(2x) − 1`: the same function, but burn-flex's fused sigmoid is ~3x faster
+/// than its scalar `tanh` (which dominates the ConvLSTM gates on the CPU otherwise).
+///
+/// # Shapes
+/// any shape → the same shape
+fn tanh<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    sigmoid(x.mul_scalar(2.0)).mul_scalar(2.0).sub_scalar(1.0)
 }
