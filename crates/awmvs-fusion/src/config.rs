@@ -203,6 +203,12 @@ pub struct FusionConfig {
     /// Loosest level of the dynamic check (D²HC: 10). The sources accepted at this level are
     /// the ones whose reprojected depths are averaged.
     pub max_level: u32,
+    /// What a view with fewer sources than `min_level` does (a stereo pair, or the end of a
+    /// hand-held walk with one neighbour). `true` (the default): its tightest level becomes
+    /// its number of sources (at least 1), so each of its kept pixels is confirmed by every
+    /// source it has, at that level's tolerance; `false` (D²HC, the paper preset): the view
+    /// gives no points, and a scene of two views none at all.
+    pub min_level_per_view: bool,
     /// Round-trip reprojection error allowed per level, pixels (D²HC: 1/4, so 0.5 … 2.5 px);
     /// with `pixel_tolerance = "spacing"` the least allowed.
     pub reproj_px_per_level: f64,
@@ -278,6 +284,7 @@ impl FusionConfig {
             max_sources: 10,
             min_level: 2,
             max_level: 10,
+            min_level_per_view: false,
             reproj_px_per_level: PAPER_REPROJ_PX_PER_LEVEL,
             pixel_tolerance: PixelTolerance::Fixed,
             plane_px_per_level: ADAPTIVE_PLANE_PX_PER_LEVEL,
@@ -294,11 +301,13 @@ impl FusionConfig {
     /// The default: the paper's config with both tolerances tied to the hypothesis spacing
     /// (`depth_tolerance = "spacing"`, [`ADAPTIVE_SPACING_PER_LEVEL`] intervals;
     /// `pixel_tolerance = "spacing"`, [`ADAPTIVE_PLANE_PX_PER_LEVEL`] of the pixels per plane),
-    /// which equal the paper's on DTU and fit any resolution and plane count.
+    /// which equal the paper's on DTU and fit any resolution and plane count, and views with
+    /// fewer sources than `min_level` checked from their own count (`min_level_per_view`).
     pub fn adaptive() -> Self {
         Self {
             depth_tolerance: DepthTolerance::Spacing,
             pixel_tolerance: PixelTolerance::Spacing,
+            min_level_per_view: true,
             ..Self::paper()
         }
     }
@@ -347,6 +356,7 @@ struct FusionConfigToml {
     max_sources: Option<usize>,
     min_level: Option<u32>,
     max_level: Option<u32>,
+    min_level_per_view: Option<bool>,
     reproj_px_per_level: Option<f64>,
     pixel_tolerance: Option<PixelTolerance>,
     plane_px_per_level: Option<f64>,
@@ -368,6 +378,7 @@ impl From<FusionConfigToml> for FusionConfig {
             max_sources: t.max_sources.unwrap_or(b.max_sources),
             min_level: t.min_level.unwrap_or(b.min_level),
             max_level: t.max_level.unwrap_or(b.max_level),
+            min_level_per_view: t.min_level_per_view.unwrap_or(b.min_level_per_view),
             reproj_px_per_level: t.reproj_px_per_level.unwrap_or(b.reproj_px_per_level),
             pixel_tolerance: t.pixel_tolerance.unwrap_or(b.pixel_tolerance),
             plane_px_per_level: t.plane_px_per_level.unwrap_or(b.plane_px_per_level),
@@ -459,8 +470,20 @@ impl FusionConfig {
     /// The fewest source views a reference view needs for any of its pixels to pass.
     pub fn min_sources_needed(&self) -> usize {
         match self.method {
+            FusionMethod::Dynamic if self.min_level_per_view => 1,
             FusionMethod::Dynamic => self.min_level as usize,
             FusionMethod::Visibility => self.visibility.min_source_views,
+        }
+    }
+
+    /// The tightest level of the dynamic check for a view with `sources` source views:
+    /// `min_level`, or with `min_level_per_view` at most `max(1, sources)`.
+    pub fn min_level_for(&self, sources: usize) -> u32 {
+        if self.min_level_per_view {
+            let own = u32::try_from(sources.max(1)).unwrap_or(u32::MAX);
+            self.min_level.min(own)
+        } else {
+            self.min_level
         }
     }
 
@@ -549,7 +572,7 @@ mod tests {
     }
 
     #[test]
-    fn the_default_is_adaptive_and_differs_from_the_paper_only_in_the_depth_tolerance() {
+    fn the_default_is_adaptive_and_differs_from_the_paper_only_in_tolerances_and_few_sources() {
         let d = FusionConfig::default();
         d.validate().unwrap();
         assert_eq!(d, FusionConfig::adaptive());
@@ -559,10 +582,21 @@ mod tests {
             FusionConfig {
                 depth_tolerance: DepthTolerance::Relative,
                 pixel_tolerance: PixelTolerance::Fixed,
+                min_level_per_view: false,
                 ..d.clone()
             },
             FusionConfig::paper()
         );
+        // Views with fewer sources than min_level: checked from their own count by default,
+        // skipped by the paper (D²HC).
+        assert_eq!(
+            (d.min_level_for(1), d.min_level_for(2), d.min_level_for(7)),
+            (1, 2, 2)
+        );
+        assert_eq!(d.min_level_for(0), 1);
+        assert_eq!(FusionConfig::paper().min_level_for(1), 2);
+        assert_eq!(d.min_sources_needed(), 1);
+        assert_eq!(FusionConfig::paper().min_sources_needed(), 2);
         // Pixel tolerance: the paper's 0.25 px at least; 0.08 px per pixel per plane.
         assert_eq!(d.reproj_px_per_level_for(160, None), 0.25);
         assert_eq!(d.reproj_px_per_level_for(160, Some(96)), 0.25);

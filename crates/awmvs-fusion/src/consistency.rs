@@ -199,15 +199,17 @@ pub struct Levels {
 }
 
 impl Levels {
-    /// The levels `cfg.min_level ..= cfg.max_level` for a reference view `width_px` wide swept
-    /// as `sweep` says: level `i` allows `i` times [`FusionConfig::reproj_px_per_level_for`]
-    /// pixels and `i` times [`FusionConfig::depth_tolerance_per_level`].
-    pub fn for_view(cfg: &FusionConfig, width_px: usize, sweep: Sweep) -> Self {
+    /// The levels `min ..= cfg.max_level` for a reference view `width_px` wide with `sources`
+    /// source views, swept as `sweep` says, `min` being [`FusionConfig::min_level_for`]: level
+    /// `i` allows `i` times [`FusionConfig::reproj_px_per_level_for`] pixels and `i` times
+    /// [`FusionConfig::depth_tolerance_per_level`].
+    pub fn for_view(cfg: &FusionConfig, width_px: usize, sources: usize, sweep: Sweep) -> Self {
         let (rel, abs) = cfg.depth_tolerance_per_level(sweep.depth_interval);
         let px = cfg.reproj_px_per_level_for(width_px, sweep.planes);
+        let min_level = cfg.min_level_for(sources);
         Self {
-            min_level: cfg.min_level,
-            limits: (cfg.min_level..=cfg.max_level)
+            min_level,
+            limits: (min_level..=cfg.max_level)
                 .map(|i| {
                     let i = f64::from(i);
                     LevelLimit {
@@ -220,9 +222,10 @@ impl Levels {
         }
     }
 
-    /// [`Self::for_view`] without sweep information (the paper's fixed tolerances).
+    /// [`Self::for_view`] without sweep information (the paper's fixed tolerances), for a view
+    /// with at least `min_level` sources.
     pub fn from_config(cfg: &FusionConfig) -> Self {
-        Self::for_view(cfg, 0, Sweep::default())
+        Self::for_view(cfg, 0, usize::MAX, Sweep::default())
     }
 
     pub fn range(&self) -> RangeInclusive<u32> {
@@ -348,7 +351,7 @@ pub fn check_consistency_with_sweep(
         });
     }
     let (w, h) = reference.depth.dims();
-    let levels = Levels::for_view(cfg, w, sweep);
+    let levels = Levels::for_view(cfg, w, sources.len(), sweep);
     let nl = levels.len();
     let pairs: Vec<(PairGeometry, &DepthMap)> = sources
         .iter()
@@ -379,7 +382,7 @@ pub fn check_consistency_with_sweep(
     Ok(Consistency {
         width: w,
         height: h,
-        min_level: cfg.min_level,
+        min_level: levels.range().start().to_owned(),
         num_levels: nl,
         counts,
         depth_sum,

@@ -449,6 +449,14 @@ fn resolve_sources<'a>(
                 "has only {} source view(s); a pixel needs at least {needed} agreeing sources, so it contributes no points",
                 used.len()
             ));
+        } else if cfg.method == FusionMethod::Dynamic
+            && cfg.min_level_for(used.len()) < cfg.min_level
+        {
+            n.push(format!(
+                "has only {} source view(s); its pixels are checked from level {} (min_level_per_view), each confirmed by all of them",
+                used.len(),
+                cfg.min_level_for(used.len())
+            ));
         }
         let (w, h) = v.depth.dims();
         let k = v.camera.k();

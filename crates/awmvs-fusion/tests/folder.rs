@@ -196,7 +196,20 @@ fn views_without_sources_are_noted_and_all_without_sources_is_an_error() {
         notes.contains("view 2: source view(s) 42 have no depth map"),
         "{notes}"
     );
-    assert!(notes.contains("view 2: has only 1 source view"), "{notes}");
+    assert!(
+        notes.contains("view 2: has only 1 source view(s); its pixels are checked from level 1"),
+        "{notes}"
+    );
+    assert!(r.views[2].points > 0);
+    // The paper's rule skips a view with fewer sources than min_level.
+    let r = fuse_scene(&views, &FusionConfig::paper(), &|_| {}).unwrap();
+    assert_eq!(r.views[2].points, 0);
+    assert!(
+        r.summary()
+            .contains("view 2: has only 1 source view(s); a pixel needs at least 2"),
+        "{}",
+        r.summary()
+    );
     for v in &mut views {
         v.sources.clear();
     }

@@ -221,3 +221,36 @@ fn mean_fusion_averages_the_consistent_depths() {
     assert!(out.colors.is_empty());
     assert_eq!(out.report.final_px, kept.len());
 }
+
+/// A stereo pair (one source): with `min_level_per_view` the view is checked from level 1, so
+/// a pixel is kept exactly when its single source agrees at level 1 (the closed form); the
+/// paper's rule (levels 2..=10, i agreeing sources at level i) keeps none.
+#[test]
+fn a_view_with_one_source_is_checked_from_level_one_unless_the_paper_rule_is_asked_for() {
+    let vs = views(0.0005);
+    let dv = |i: usize| DepthView {
+        camera: &vs[i].0,
+        depth: &vs[i].1,
+    };
+    let per_view = FusionConfig {
+        min_level_per_view: true,
+        ..FusionConfig::paper()
+    };
+    let cons = check_consistency(dv(0), &[dv(1)], &per_view).unwrap();
+    assert_eq!(cons.levels(), 1..=10);
+    let strict = check_consistency(dv(0), &[dv(1)], &FusionConfig::paper()).unwrap();
+    assert_eq!(strict.levels(), 2..=10);
+    let (mut compared, mut kept) = (0, 0);
+    for r in 1..H - 1 {
+        for x in 0..W {
+            let Some(agrees) = expected(0, 1, x, 0.0005, 1) else {
+                continue;
+            };
+            compared += 1;
+            assert_eq!(cons.passes(x, r), agrees, "x = {x}");
+            kept += usize::from(agrees);
+            assert!(!strict.passes(x, r), "x = {x}");
+        }
+    }
+    assert!(kept > 100 && kept < compared, "{kept} of {compared}");
+}

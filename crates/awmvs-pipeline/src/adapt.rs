@@ -246,6 +246,8 @@ fn label_check(cfg: &PseudoLabelConfig) -> FusionConfig {
         reproj_px_per_level: cfg.reproj_px / f64::from(n),
         rel_depth_per_level: cfg.rel_depth / f64::from(n),
         max_sources: cfg.max_sources,
+        // Exactly `min_sources` confirmations, also for a view with fewer sources.
+        min_level_per_view: false,
         ..FusionConfig::default()
     }
 }
