@@ -439,14 +439,7 @@ mod tests {
     }
 
     fn values(len: usize, seed: u32) -> Vec<f32> {
-        // A small LCG: deterministic, no dependency.
-        let mut s = seed.wrapping_mul(2654435761).wrapping_add(12345);
-        (0..len)
-            .map(|_| {
-                s = s.wrapping_mul(1664525).wrapping_add(1013904223);
-                (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
-            })
-            .collect()
+        crate::kernels::test_values(len, seed, 12345, -0.5, 0.5)
     }
 
     fn close(a: &[f32], b: &[f32], what: &str) {

@@ -215,13 +215,7 @@ mod tests {
     use super::*;
 
     fn values(len: usize, seed: u32, lo: f32, hi: f32) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(2654435761).wrapping_add(777);
-        (0..len)
-            .map(|_| {
-                s = s.wrapping_mul(1664525).wrapping_add(1013904223);
-                lo + (hi - lo) * ((s >> 8) as f32 / (1u32 << 24) as f32)
-            })
-            .collect()
+        crate::kernels::test_values(len, seed, 777, lo, hi)
     }
 
     /// Bilinear sampling of one plane at pixel (x, y), zeros outside, in f64.

@@ -265,13 +265,7 @@ mod tests {
     }
 
     fn values(len: usize, seed: u32) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(2654435761).wrapping_add(99);
-        (0..len)
-            .map(|_| {
-                s = s.wrapping_mul(1664525).wrapping_add(1013904223);
-                6.0 * ((s >> 8) as f32 / (1u32 << 24) as f32) - 3.0
-            })
-            .collect()
+        crate::kernels::test_values(len, seed, 99, -3.0, 3.0)
     }
 
     #[test]

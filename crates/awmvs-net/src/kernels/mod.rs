@@ -348,3 +348,16 @@ pub fn group_norm(gn: &GroupNorm, x: Tensor<4>, relu: bool) -> Tensor<4> {
 fn tanh<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     sigmoid(x.mul_scalar(2.0)).mul_scalar(2.0).sub_scalar(1.0)
 }
+
+/// Deterministic test inputs for the kernels' unit tests: `len` values in `[lo, hi)` from a
+/// small LCG seeded by `seed` and a per-test-module `salt` (no dependency).
+#[cfg(test)]
+pub(crate) fn test_values(len: usize, seed: u32, salt: u32, lo: f32, hi: f32) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(2654435761).wrapping_add(salt);
+    (0..len)
+        .map(|_| {
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            lo + (hi - lo) * ((s >> 8) as f32 / (1u32 << 24) as f32)
+        })
+        .collect()
+}
