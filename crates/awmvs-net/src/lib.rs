@@ -24,7 +24,6 @@ pub mod loss;
 pub mod model;
 pub mod offset_head;
 pub mod photometric;
-pub mod plane_sweep;
 pub mod predict;
 pub mod streaming;
 pub mod sweep;

@@ -7,12 +7,12 @@
 //! `previews/`).
 
 use crate::data::{Sample, collate};
-use crate::plane_sweep::{PlaneSweepConfig, plane_sweep};
 use crate::{AwmvsNet, FeatureCache, NetError};
 use awmvs_core::colormap::{colorize_depth, colorize_unit};
 use awmvs_core::{Camera, DepthHypotheses, DepthMap, DepthRange, DepthSampling, Grid, RgbImage};
 use awmvs_io::prepare::{InputGeometry, fit_input, prepare_view};
 use awmvs_io::{DepthLine, IoError, MvsCam, PairEntry, PairList, PredictionFolder, Scene};
+use awmvs_sweep::{PlaneSweepConfig, plane_sweep};
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
@@ -23,7 +23,7 @@ pub enum DepthMethod {
     /// The network (streaming inference).
     #[default]
     Network,
-    /// Classical plane sweep with ZNCC over the same planes ([`crate::plane_sweep`]): no weights.
+    /// Classical plane sweep with ZNCC over the same planes ([`awmvs_sweep`]): no weights.
     PlaneSweep,
 }
 
