@@ -1,7 +1,8 @@
-//! The network's input: standardised images, cameras and depth hypotheses of a batch.
+//! The network's input: standardised images, cameras and depth hypotheses of a batch, and the
+//! collation of cropped samples (training's and prediction's) into one.
 
 use crate::NetError;
-use awmvs_core::{Camera, DepthHypotheses};
+use awmvs_core::{Camera, DepthHypotheses, DepthMap, RgbImage};
 use burn::tensor::{Device, Tensor, TensorData};
 
 /// Depth planes of every batch item with their local spacing, in sweep order.
@@ -203,4 +204,56 @@ pub fn standardize(images: Tensor<5>) -> Tensor<5> {
     let centred = x - mean;
     let var = (centred.clone() * centred.clone()).mean_dim(3);
     (centred / var.add_scalar(1e-8).sqrt()).reshape([b, v, c, h, w])
+}
+
+/// One cropped sample, ready to collate.
+#[derive(Debug, Clone)]
+pub struct Sample {
+    /// `V` cropped images, the reference first.
+    pub images: Vec<RgbImage>,
+    /// Cameras of the cropped images.
+    pub cameras: Vec<Camera>,
+    /// Planes in sweep order.
+    pub hypotheses: DepthHypotheses,
+    /// Cropped GT depth of the reference (0 where unknown).
+    pub gt: DepthMap,
+}
+
+/// Stacks samples into a batch with per-image standardised images and the GT depth.
+///
+/// # Shapes
+/// `n` samples of `V` views `H x W` → images `[n, V, 3, H, W]`, hypotheses `[n, D]`,
+/// GT `[n, H, W]` (0 where unknown)
+pub fn collate(samples: &[Sample], device: &Device) -> Result<(MvsBatch, Tensor<3>), NetError> {
+    let first = samples
+        .first()
+        .ok_or_else(|| NetError::Invalid("cannot collate an empty batch".into()))?;
+    let v = first.images.len();
+    let (w, h) = first.gt.dims();
+    let mut pixels = Vec::with_capacity(samples.len() * v * 3 * h * w);
+    let mut gt = Vec::with_capacity(samples.len() * h * w);
+    for s in samples {
+        if s.images.len() != v || s.images.iter().any(|i| i.dims() != (w, h)) {
+            return Err(NetError::Invalid(
+                "samples of one batch must have the same number of views and size".into(),
+            ));
+        }
+        for img in &s.images {
+            for ch in 0..3 {
+                pixels.extend(img.data().iter().map(|p| f32::from(p[ch])));
+            }
+        }
+        gt.extend_from_slice(s.gt.data());
+    }
+    let n = samples.len();
+    let images = standardize(Tensor::from_data(
+        TensorData::new(pixels, [n, v, 3, h, w]),
+        device,
+    ));
+    let sets: Vec<DepthHypotheses> = samples.iter().map(|s| s.hypotheses.clone()).collect();
+    let hypotheses = HypothesisPlanes::from_hypotheses(&sets, device)?;
+    let cameras = samples.iter().map(|s| s.cameras.clone()).collect();
+    let batch = MvsBatch::new(images, cameras, hypotheses)?;
+    let gt = Tensor::from_data(TensorData::new(gt, [n, h, w]), device);
+    Ok((batch, gt))
 }

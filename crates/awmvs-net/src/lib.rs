@@ -9,7 +9,6 @@ pub mod batch;
 pub mod checkpoint;
 pub mod convlstm;
 pub mod cost;
-pub mod data;
 pub mod device;
 pub mod drenet;
 pub mod error;
@@ -27,7 +26,6 @@ pub mod photometric;
 pub mod predict;
 pub mod streaming;
 pub mod sweep;
-pub mod train;
 pub mod warp;
 
 pub use batch::{BatchDims, HypothesisPlanes, MvsBatch, standardize};

@@ -6,7 +6,7 @@
 //! reference images at the depth maps' resolution, for colours), `pair.txt` and colour-mapped
 //! `previews/`).
 
-use crate::data::{Sample, collate};
+use crate::batch::{Sample, collate};
 use crate::{AwmvsNet, FeatureCache, NetError};
 use awmvs_core::colormap::{colorize_depth, colorize_unit};
 use awmvs_core::{Camera, DepthHypotheses, DepthMap, DepthRange, DepthSampling, Grid, RgbImage};
@@ -102,11 +102,44 @@ impl PredictConfig {
 
     /// The depth range of a cam depth line under these options.
     pub fn range(&self, line: &DepthLine) -> Result<DepthRange, awmvs_core::GeometryError> {
-        crate::data::RangeOptions {
+        RangeOptions {
             depth_num: self.default_depth_num,
             interval_scale: self.interval_scale,
         }
         .range(line)
+    }
+}
+
+/// How the depth range of a view is read from its `cam.txt` depth line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RangeOptions {
+    /// Planes assumed for a 2-value `DEPTH_MIN DEPTH_INTERVAL` line
+    /// (`max = min + interval·interval_scale·(num − 1)`); MVSNet/D²HC: 192.
+    pub depth_num: usize,
+    /// Factor on the interval of 2-value lines (D²HC trains DTU with 1.06, so that 192 planes
+    /// of 2.5 mm span 425–931 mm; the paper quotes 425–935 mm). 4-value and min/max lines
+    /// carry their own maximum and ignore it.
+    pub interval_scale: f64,
+}
+
+impl Default for RangeOptions {
+    fn default() -> Self {
+        Self {
+            depth_num: awmvs_io::DEFAULT_DEPTH_NUM,
+            interval_scale: 1.0,
+        }
+    }
+}
+
+impl RangeOptions {
+    /// The range of a depth line.
+    pub fn range(&self, line: &DepthLine) -> Result<DepthRange, awmvs_core::GeometryError> {
+        match *line {
+            DepthLine::MinInterval { min, interval } => {
+                DepthRange::from_min_interval(min, interval * self.interval_scale, self.depth_num)
+            }
+            other => other.range(self.depth_num),
+        }
     }
 }
 
@@ -325,8 +358,7 @@ pub fn predict_view_with(
 ) -> Result<ViewPrediction, NetError> {
     let prepared = prepare_input(scene, i, cfg)?;
     let (w, h) = prepared.sample.gt.dims();
-    let (batch, _) = collate(std::slice::from_ref(&prepared.sample), device)
-        .map_err(|e| NetError::Invalid(e.to_string()))?;
+    let (batch, _) = collate(std::slice::from_ref(&prepared.sample), device)?;
     let streaming = match cache {
         Some(c) => net.streaming_cached(&batch, c)?,
         None => net.streaming(&batch)?,

@@ -4,7 +4,7 @@
 mod common;
 
 use awmvs_net::burn::tensor::Device;
-use awmvs_net::checkpoint::{expected_keys, torch_key};
+use awmvs_net::checkpoint::{average_safetensors, expected_keys, torch_key};
 use awmvs_net::{AwmvsNet, LoadOptions, NetConfig, NetError};
 use common::{host, max_abs_diff, random_batch};
 use std::collections::BTreeMap;
@@ -339,6 +339,13 @@ impl Pairs for AwmvsNet {
     }
 }
 
+/// The mean of the weight files `paths` ([`average_safetensors`] on their bytes).
+fn average(paths: &[std::path::PathBuf]) -> Result<Vec<u8>, String> {
+    let bytes: Vec<Vec<u8>> = paths.iter().map(|p| std::fs::read(p).unwrap()).collect();
+    let refs: Vec<&[u8]> = bytes.iter().map(Vec::as_slice).collect();
+    average_safetensors(&refs)
+}
+
 #[test]
 fn averaged_checkpoints_hold_the_mean_of_every_weight_and_load() {
     let device = Device::flex();
@@ -350,7 +357,7 @@ fn averaged_checkpoints_hold_the_mean_of_every_weight_and_load() {
         net(seed, &device).save_safetensors(p).unwrap();
     }
     let out = dir.path().join("mean.safetensors");
-    awmvs_net::train::checkpoint::average_models(&paths, &out).unwrap();
+    std::fs::write(&out, average(&paths).unwrap()).unwrap();
     let inputs: Vec<Tensors> = paths.iter().map(|p| read_st(p)).collect();
     let mean = read_st(&out);
     assert_eq!(mean.len(), inputs[0].len());
@@ -377,8 +384,6 @@ fn averaged_checkpoints_hold_the_mean_of_every_weight_and_load() {
     other.remove("offset_head.conv1.weight");
     let odd = dir.path().join("odd.safetensors");
     write_st(&odd, &other);
-    let err = awmvs_net::train::checkpoint::average_models(&[paths[0].clone(), odd], &out)
-        .unwrap_err()
-        .to_string();
+    let err = average(&[paths[0].clone(), odd]).unwrap_err();
     assert!(err.contains("holds other tensors"), "{err}");
 }

@@ -31,11 +31,11 @@ use awmvs_fusion::{DepthView, FusionConfig, check_consistency, load_views};
 use awmvs_io::layout::{mvsnet_cam_path, mvsnet_depth_path, mvsnet_image_path, mvsnet_pair_path};
 use awmvs_io::{IoError, PredictionFolder, Scene, write_atomic, write_pfm};
 use awmvs_net::DeviceKind;
-use awmvs_net::data::ValSplit;
 use awmvs_net::loss::LossKind;
 use awmvs_net::photometric::PhotometricConfig;
 use awmvs_net::predict::DepthMethod;
-use awmvs_net::train::{
+use awmvs_train::data::ValSplit;
+use awmvs_train::{
     DataConfig, Event, FolderData, OptimConfig, RunOutcome, Schedule, TrainConfig, TrainData,
     Trainer, checkpoint,
 };

@@ -9,9 +9,9 @@ pub enum PipelineError {
     #[error(transparent)]
     Fusion(#[from] awmvs_fusion::FusionError),
     #[error(transparent)]
-    Train(#[from] awmvs_net::train::TrainError),
+    Train(#[from] awmvs_train::TrainError),
     #[error(transparent)]
-    Data(#[from] awmvs_net::data::DataError),
+    Data(#[from] awmvs_train::data::DataError),
     #[error(transparent)]
     Io(#[from] awmvs_io::IoError),
     #[error(transparent)]

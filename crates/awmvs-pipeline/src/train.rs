@@ -5,10 +5,10 @@
 use crate::PipelineError;
 use crate::error::Context;
 use awmvs_net::DeviceKind;
-use awmvs_net::data::{CachedSource, DataError, SceneData, SceneSource, ValSplit};
 use awmvs_net::loss::LossKind;
-use awmvs_net::train::{DataConfig, SyntheticData, TrainConfig, TrainData, Trainer};
 use awmvs_synth::SynthConfig;
+use awmvs_train::data::{CachedSource, DataError, SceneData, SceneSource, ValSplit};
+use awmvs_train::{DataConfig, SyntheticData, TrainConfig, TrainData, Trainer};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -6,7 +6,6 @@ use awmvs_io::{
     DepthLine, MvsCam, PairEntry, PairList, PredictionFolder, read_depth_pfm, write_cam,
     write_pair, write_pfm, write_png_rgb8,
 };
-use awmvs_net::train::{Split, read_metrics};
 use awmvs_pipeline::adapt::{
     AdaptTrainConfig, PseudoLabelConfig, Supervision, write_pseudo_labels,
 };
@@ -14,6 +13,7 @@ use awmvs_pipeline::{
     AdaptConfig, AdaptRun, PipelineConfig, PredictRun, adapt_scene, predict_scene,
 };
 use awmvs_synth::SynthConfig;
+use awmvs_train::{Split, read_metrics};
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 

@@ -1,7 +1,7 @@
 //! `awmvs average-weights`: the mean of several weight files (checkpoint averaging).
 
 use anyhow::{Result, bail};
-use awmvs_net::train::checkpoint::{average_models, last_checkpoints};
+use awmvs_train::checkpoint::{average_models, last_checkpoints};
 use std::path::PathBuf;
 
 /// Average the weights of several checkpoints into one file.

@@ -3,8 +3,8 @@
 
 use crate::progress;
 use anyhow::{Context, Result};
-use awmvs_net::train::{Event, RunOutcome, Split};
 use awmvs_pipeline::train::{TrainOverrides, TrainSession, TrainStart, start_training};
+use awmvs_train::{Event, RunOutcome, Split};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 

@@ -2,7 +2,7 @@
 
 use super::config::{AblateConfig, EvalSettings, Variant, sampling_name};
 use crate::PipelineError;
-use awmvs_net::train::{Bar, BarPanel, DataConfig};
+use awmvs_train::{Bar, BarPanel, DataConfig};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -438,7 +438,7 @@ pub fn draw_chart(path: &Path, summaries: &[VariantSummary]) -> Result<(), Pipel
                 .collect(),
         })
         .collect();
-    Ok(awmvs_net::train::draw_bars(path, &panels, 3)?)
+    Ok(awmvs_train::draw_bars(path, &panels, 3)?)
 }
 
 #[cfg(test)]

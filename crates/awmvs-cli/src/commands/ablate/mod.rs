@@ -3,10 +3,10 @@
 
 use crate::progress::{self, Bars};
 use anyhow::{Context, Result};
-use awmvs_net::train::Event;
 use awmvs_pipeline::PredictEvent;
 use awmvs_pipeline::Progress;
 use awmvs_pipeline::ablate::{AblateEvent, AblateOutcome, AblateProgress, Ablation};
+use awmvs_train::Event;
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -6,14 +6,16 @@ mod synthetic;
 
 use awmvs_core::{DVec2, DepthMap, Grid, RgbImage};
 use awmvs_io::{DepthLine, LayoutKind, MvsCam, PairEntry, PairList};
+use awmvs_net::batch::collate;
 use awmvs_net::burn::tensor::Device;
-use awmvs_net::data::{
-    CachedSource, HypothesisSpec, RangeOptions, SampleConfig, SampleKey, SampleSet, SceneData,
-    SceneSource, ValSplit, ViewData, collate, crop_to_common_size, make_sample,
-};
 use awmvs_net::loss::LossKind;
-use awmvs_net::train::{DataConfig, DtuData, Schedule, TrainConfig, TrainData};
+use awmvs_net::predict::RangeOptions;
 use awmvs_synth::{SynthConfig, generate};
+use awmvs_train::data::{
+    CachedSource, HypothesisSpec, SampleConfig, SampleKey, SampleSet, SceneData, SceneSource,
+    ValSplit, ViewData, crop_to_common_size, make_sample,
+};
+use awmvs_train::{DataConfig, DtuData, Schedule, TrainConfig, TrainData};
 use std::path::Path;
 
 fn synth(
@@ -38,7 +40,7 @@ fn shrink_by_agrees_with_the_resized_camera() {
     // A ramp in u: after a 4x box mean each pixel holds the mean u of its block, which is where
     // Camera::resized puts the new pixel centre.
     let image = RgbImage::from_fn(160, 128, |c, r| [c as u8, r as u8, 7]);
-    let small = awmvs_net::data::shrink_by(&image, 4).unwrap();
+    let small = awmvs_train::data::shrink_by(&image, 4).unwrap();
     assert_eq!(small.dims(), (40, 32));
     for r in 0..32 {
         for c in 0..40 {
@@ -56,7 +58,7 @@ fn shrink_by_agrees_with_the_resized_camera() {
     let (q, _) = small_cam.project(x).unwrap();
     assert!((q.x - ((p.x + 0.5) / 4.0 - 0.5)).abs() < 1e-9);
     assert!((q.y - ((p.y + 0.5) / 4.0 - 0.5)).abs() < 1e-9);
-    assert!(awmvs_net::data::shrink_by(&image, 3).is_err());
+    assert!(awmvs_train::data::shrink_by(&image, 3).is_err());
 }
 
 #[test]
@@ -323,7 +325,7 @@ fn a_folder_of_synthetic_scenes_expands_to_its_scenes() {
         ..SynthConfig::default()
     };
     awmvs_synth::write_training_set(&cfg, 3, tmp.path(), &|_| {}).unwrap();
-    let data = DataConfig::Mvsnet(awmvs_net::train::FolderData {
+    let data = DataConfig::Mvsnet(awmvs_train::FolderData {
         scenes: vec![tmp.path().to_path_buf()],
         ..Default::default()
     });
@@ -332,7 +334,7 @@ fn a_folder_of_synthetic_scenes_expands_to_its_scenes() {
     let scene = src.scene(2).unwrap();
     assert!(scene.name.ends_with("scene_0002"), "{}", scene.name);
     let empty = tempfile::tempdir().unwrap();
-    let data = DataConfig::Mvsnet(awmvs_net::train::FolderData {
+    let data = DataConfig::Mvsnet(awmvs_train::FolderData {
         scenes: vec![empty.path().to_path_buf()],
         ..Default::default()
     });

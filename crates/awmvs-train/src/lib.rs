@@ -1,5 +1,6 @@
-//! Training: config, data split, the loop with Adam and its learning-rate schedule, metrics,
-//! curves and checkpoints that a run resumes from exactly.
+//! awmvs-train: training of the awmvs network — scenes in memory and the samples cut from them
+//! ([`data`]), config, the loop with Adam and its learning-rate schedule, metrics, curves and
+//! checkpoints that a run resumes from exactly.
 //!
 //! ```text
 //! RUN/train.toml        the effective config
@@ -14,6 +15,7 @@
 pub mod checkpoint;
 pub mod config;
 pub mod curves;
+pub mod data;
 pub mod error;
 pub mod metrics;
 pub mod params;

@@ -17,10 +17,12 @@
 //! Everything random is a pure function of a seed and the step (ChaCha8 seeded by a hash of
 //! both), so a run that resumes at step `n` draws exactly what an uninterrupted run draws.
 
-use crate::batch::{HypothesisPlanes, MvsBatch, standardize};
 use awmvs_core::{Camera, DepthHypotheses, DepthMap, DepthRange, DepthSampling, RgbImage};
-use awmvs_io::{DepthLine, IoError, LayoutKind, Scene};
-use burn::tensor::{Device, Tensor, TensorData};
+use awmvs_io::{IoError, LayoutKind, Scene};
+use awmvs_net::MvsBatch;
+use awmvs_net::batch::{Sample, collate};
+use awmvs_net::predict::RangeOptions;
+use burn::tensor::{Device, Tensor};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -45,7 +47,7 @@ pub enum DataError {
     Geometry(#[from] awmvs_core::GeometryError),
     /// The batch was rejected by the network's checks.
     #[error(transparent)]
-    Net(#[from] crate::NetError),
+    Net(#[from] awmvs_net::NetError),
 }
 
 /// One view of a scene, in memory.
@@ -103,39 +105,6 @@ impl SceneData {
             name,
             views,
             sources,
-        }
-    }
-}
-
-/// How the depth range of a view is read from its `cam.txt` depth line.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RangeOptions {
-    /// Planes assumed for a 2-value `DEPTH_MIN DEPTH_INTERVAL` line
-    /// (`max = min + interval·interval_scale·(num − 1)`); MVSNet/D²HC: 192.
-    pub depth_num: usize,
-    /// Factor on the interval of 2-value lines (D²HC trains DTU with 1.06, so that 192 planes
-    /// of 2.5 mm span 425–931 mm; the paper quotes 425–935 mm). 4-value and min/max lines
-    /// carry their own maximum and ignore it.
-    pub interval_scale: f64,
-}
-
-impl Default for RangeOptions {
-    fn default() -> Self {
-        Self {
-            depth_num: awmvs_io::DEFAULT_DEPTH_NUM,
-            interval_scale: 1.0,
-        }
-    }
-}
-
-impl RangeOptions {
-    /// The range of a depth line.
-    pub fn range(&self, line: &DepthLine) -> Result<DepthRange, awmvs_core::GeometryError> {
-        match *line {
-            DepthLine::MinInterval { min, interval } => {
-                DepthRange::from_min_interval(min, interval * self.interval_scale, self.depth_num)
-            }
-            other => other.range(self.depth_num),
         }
     }
 }
@@ -518,19 +487,6 @@ impl Default for ValSplit {
     }
 }
 
-/// One cropped sample, ready to collate.
-#[derive(Debug, Clone)]
-pub struct Sample {
-    /// `V` cropped images, the reference first.
-    pub images: Vec<RgbImage>,
-    /// Cameras of the cropped images.
-    pub cameras: Vec<Camera>,
-    /// Planes in sweep order.
-    pub hypotheses: DepthHypotheses,
-    /// Cropped GT depth of the reference (0 where unknown).
-    pub gt: DepthMap,
-}
-
 /// Builds sample `key` of `scene` with the crop window's top-left corner at `origin`.
 pub fn make_sample(
     scene: &SceneData,
@@ -600,45 +556,6 @@ pub fn make_sample(
         hypotheses,
         gt,
     })
-}
-
-/// Stacks samples into a batch with per-image standardised images and the GT depth.
-///
-/// # Shapes
-/// `n` samples of `V` views `H x W` → images `[n, V, 3, H, W]`, hypotheses `[n, D]`,
-/// GT `[n, H, W]` (0 where unknown)
-pub fn collate(samples: &[Sample], device: &Device) -> Result<(MvsBatch, Tensor<3>), DataError> {
-    let first = samples
-        .first()
-        .ok_or_else(|| DataError::Sample("cannot collate an empty batch".into()))?;
-    let v = first.images.len();
-    let (w, h) = first.gt.dims();
-    let mut pixels = Vec::with_capacity(samples.len() * v * 3 * h * w);
-    let mut gt = Vec::with_capacity(samples.len() * h * w);
-    for s in samples {
-        if s.images.len() != v || s.images.iter().any(|i| i.dims() != (w, h)) {
-            return Err(DataError::Sample(
-                "samples of one batch must have the same number of views and size".into(),
-            ));
-        }
-        for img in &s.images {
-            for ch in 0..3 {
-                pixels.extend(img.data().iter().map(|p| f32::from(p[ch])));
-            }
-        }
-        gt.extend_from_slice(s.gt.data());
-    }
-    let n = samples.len();
-    let images = standardize(Tensor::from_data(
-        TensorData::new(pixels, [n, v, 3, h, w]),
-        device,
-    ));
-    let sets: Vec<DepthHypotheses> = samples.iter().map(|s| s.hypotheses.clone()).collect();
-    let hypotheses = HypothesisPlanes::from_hypotheses(&sets, device)?;
-    let cameras = samples.iter().map(|s| s.cameras.clone()).collect();
-    let batch = MvsBatch::new(images, cameras, hypotheses)?;
-    let gt = Tensor::from_data(TensorData::new(gt, [n, h, w]), device);
-    Ok((batch, gt))
 }
 
 /// A stateless 64-bit mix of words (SplitMix64 finaliser), for per-step RNG seeds.
@@ -824,6 +741,6 @@ impl SampleSet {
             .enumerate()
             .map(|(slot, &i)| self.sample(i, random.map(|(seed, step)| (seed, step, slot))))
             .collect::<Result<Vec<_>, _>>()?;
-        collate(&samples, device)
+        Ok(collate(&samples, device)?)
     }
 }

@@ -2,12 +2,13 @@
 //! 2404.05181 §4.3: Adam, lr 1e-3 ×0.9 per epoch, batch 2, 160x128, 7 views, 192 planes) or,
 //! where the paper is silent, D²HC-RMVSNet's (`train.sh`: 10 epochs, no weight decay).
 
-use super::TrainError;
-use crate::data::{RangeOptions, SampleConfig, ValSplit};
-use crate::device::DeviceKind;
-use crate::loss::LossConfig;
-use crate::model::NetConfig;
-use crate::photometric::PhotometricConfig;
+use crate::TrainError;
+use crate::data::{SampleConfig, ValSplit};
+use awmvs_net::device::DeviceKind;
+use awmvs_net::loss::LossConfig;
+use awmvs_net::model::NetConfig;
+use awmvs_net::photometric::PhotometricConfig;
+use awmvs_net::predict::RangeOptions;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 

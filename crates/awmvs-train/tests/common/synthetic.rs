@@ -1,8 +1,8 @@
 //! Synthetic training scenes for the training tests (awmvs-synth is a dev-dependency only).
 #![allow(dead_code)]
 
-use awmvs_net::data::{CachedSource, DataError, SceneData, SceneSource};
 use awmvs_synth::{SynthConfig, generate, scene_seed};
+use awmvs_train::data::{CachedSource, DataError, SceneData, SceneSource};
 use std::sync::Arc;
 
 /// `n` scenes of `views` views at `width`x`height`, scene `k` from `scene_seed(seed, k)`.

@@ -7,12 +7,12 @@
 //!  "samples_per_s":11.8,"grad_norm":4.2}
 //! ```
 //! `split` is `train` (one step), `train_epoch` (mean over an epoch's steps) or `val` (the
-//! validation set after `step` steps). The loss parts (named as in [`crate::loss`]) are
+//! validation set after `step` steps). The loss parts (named as in [`awmvs_net::loss`]) are
 //! top-level keys. `mae` is in scene units, `mae_intervals` in units of the local hypothesis
 //! spacing at the GT, `within_k` the fraction of valid pixels within `k` spacings.
 
-use super::TrainError;
-use crate::loss::{DepthMetrics, LossOutput};
+use crate::TrainError;
+use awmvs_net::loss::{DepthMetrics, LossOutput};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs;

@@ -4,15 +4,15 @@
 //! Text uses DejaVu Sans Mono embedded in the binary (`assets/`, Bitstream Vera licence), so
 //! the picture needs no system font at run time.
 
-use super::TrainError;
-use super::metrics::{MetricsRecord, Split};
+use crate::TrainError;
+use crate::metrics::{MetricsRecord, Split};
 use awmvs_core::RgbImage;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 use std::path::Path;
 use std::sync::Once;
 
-static FONT: &[u8] = include_bytes!("../../../../assets/DejaVuSansMono.ttf");
+static FONT: &[u8] = include_bytes!("../../../assets/DejaVuSansMono.ttf");
 static REGISTER: Once = Once::new();
 
 /// Picture size in pixels.

@@ -1,7 +1,7 @@
 //! Parameter bookkeeping the optimiser needs: stable parameter ids and global-norm clipping.
 
 use crate::data::mix_seed;
-use crate::model::AwmvsNet;
+use awmvs_net::model::AwmvsNet;
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::optim::GradientsParams;
 use burn::tensor::Tensor;
@@ -73,7 +73,7 @@ impl ModuleVisitor for Scale<'_> {
 }
 
 /// The global L2 norm of all gradients of `net` (NaN or inf if any gradient is).
-pub fn grad_norm(net: &AwmvsNet, grads: &GradientsParams) -> Result<f64, crate::NetError> {
+pub fn grad_norm(net: &AwmvsNet, grads: &GradientsParams) -> Result<f64, awmvs_net::NetError> {
     let mut v = SquaredNorms {
         grads,
         parts: Vec::new(),
@@ -86,7 +86,7 @@ pub fn grad_norm(net: &AwmvsNet, grads: &GradientsParams) -> Result<f64, crate::
     let host = total
         .into_data()
         .try_to_vec::<f32>()
-        .map_err(|e| crate::NetError::Readback(format!("{e:?}")))?;
+        .map_err(|e| awmvs_net::NetError::Readback(format!("{e:?}")))?;
     Ok(f64::from(host.first().copied().unwrap_or(f32::NAN)).sqrt())
 }
 

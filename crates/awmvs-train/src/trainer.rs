@@ -1,15 +1,15 @@
 //! The training loop: batches, loss, Adam step, metrics, validation, checkpoints.
 
-use super::TrainError;
-use super::checkpoint::{self, RNG_SCHEME, TrainState};
-use super::config::{DataConfig, TrainConfig};
-use super::curves::draw_curves;
-use super::metrics::{EpochAccumulator, MetricsLog, MetricsRecord, Split};
-use super::params::{clip_global_norm, grad_norm, with_canonical_ids};
-use crate::checkpoint::LoadOptions;
+use crate::TrainError;
+use crate::checkpoint::{self, RNG_SCHEME, TrainState};
+use crate::config::{DataConfig, TrainConfig};
+use crate::curves::draw_curves;
 use crate::data::{CachedSource, HypothesisSpec, SampleSet, SceneSource, ValSplit};
-use crate::loss::{LossKind, depth_metrics, loss};
-use crate::model::{AwmvsNet, TrainOutput};
+use crate::metrics::{EpochAccumulator, MetricsLog, MetricsRecord, Split};
+use crate::params::{clip_global_norm, grad_norm, with_canonical_ids};
+use awmvs_net::checkpoint::LoadOptions;
+use awmvs_net::loss::{LossKind, depth_metrics, loss};
+use awmvs_net::model::{AwmvsNet, TrainOutput};
 use burn::module::Module;
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
@@ -48,7 +48,7 @@ impl TrainData {
     }
 
     /// The scenes of a folder data config (MVSNet, DTU, BlendedMVS) and the split in scene
-    /// units of that source. Synthetic data is made by the caller (awmvs-net does not depend on
+    /// units of that source. Synthetic data is made by the caller (awmvs-train does not depend on
     /// the generator) and is an error here.
     pub fn folder_source(
         data: &DataConfig,
@@ -219,7 +219,7 @@ fn adam_config(config: &TrainConfig) -> AdamConfig {
 }
 
 fn devices(config: &TrainConfig) -> Result<(Device, Device), TrainError> {
-    let inner = crate::device::device(config.device)?;
+    let inner = awmvs_net::device::device(config.device)?;
     let ad = inner.clone().autodiff();
     let ad = if config.gradient_checkpointing {
         ad.gradient_checkpointing()
@@ -267,19 +267,19 @@ fn scalar(t: Tensor<1>) -> Result<f64, TrainError> {
     let v = t
         .into_data()
         .try_to_vec::<f32>()
-        .map_err(|e| crate::NetError::Readback(format!("{e:?}")))?;
+        .map_err(|e| awmvs_net::NetError::Readback(format!("{e:?}")))?;
     Ok(v.first().map_or(f64::NAN, |x| f64::from(*x)))
 }
 
 /// Adds the photometric loss of `batch` to `l`: to the total, as the parts `photometric`
 /// (reprojection) and `smoothness`, and counting every image (each has pixels some source sees).
 fn add_photometric(
-    l: &mut crate::loss::LossOutput,
-    batch: &crate::batch::MvsBatch,
-    out: &crate::model::TrainOutput,
-    cfg: &crate::photometric::PhotometricConfig,
+    l: &mut awmvs_net::loss::LossOutput,
+    batch: &awmvs_net::batch::MvsBatch,
+    out: &awmvs_net::model::TrainOutput,
+    cfg: &awmvs_net::photometric::PhotometricConfig,
 ) -> Result<(), TrainError> {
-    use crate::photometric::{mean_moved_depth, photometric_loss};
+    use awmvs_net::photometric::{mean_moved_depth, photometric_loss};
     let depth = mean_moved_depth(
         out.prob.clone(),
         out.offset_units.clone(),

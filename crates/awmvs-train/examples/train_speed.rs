@@ -1,14 +1,14 @@
 //! Training throughput on the CPU backend: steps/s of the full training step (batch assembly,
 //! forward, loss, backward, global norm, Adam) on synthetic scenes.
 //!
-//! `cargo run --release -p awmvs-net --example train_speed -- [width] [height] [depths] [views] [batch] [steps]`
+//! `cargo run --release -p awmvs-train --example train_speed -- [width] [height] [depths] [views] [batch] [steps]`
 //! (default 40x32, D = 16, 3 views, batch 2, 10 steps; the first step is a warm-up and not timed).
 
 #[path = "../tests/common/synthetic.rs"]
 mod synthetic;
 
-use awmvs_net::data::ValSplit;
-use awmvs_net::train::{Event, TrainConfig, TrainData, Trainer};
+use awmvs_train::data::ValSplit;
+use awmvs_train::{Event, TrainConfig, TrainData, Trainer};
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 

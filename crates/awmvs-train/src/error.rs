@@ -13,7 +13,7 @@ pub enum TrainError {
     Data(#[from] crate::data::DataError),
     /// The network or the loss refused its input.
     #[error(transparent)]
-    Net(#[from] crate::NetError),
+    Net(#[from] awmvs_net::NetError),
     /// A checkpoint that is missing, truncated, corrupt or does not fit this run.
     #[error("checkpoint {}: {message}", path.display())]
     Checkpoint { path: PathBuf, message: String },

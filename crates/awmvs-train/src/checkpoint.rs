@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! RUN/checkpoints/step_00001000/
-//!   model.safetensors   weights, D²HC/PyTorch key names (crate::checkpoint)
+//!   model.safetensors   weights, D²HC/PyTorch key names (awmvs_net::checkpoint)
 //!   optimizer.bpk       Adam state (burn's burnpack record), keyed by canonical parameter ids
 //!   state.json          step, epoch, seed and the running epoch statistics
 //!   train.toml          the config of the run
@@ -18,9 +18,9 @@
 //! The RNG needs no state of its own: every random draw is a function of the seed and the
 //! step (see `crate::data`), so `step` and `seed` restore it exactly.
 
-use super::TrainError;
-use super::config::TrainConfig;
-use super::metrics::EpochAccumulator;
+use crate::TrainError;
+use crate::config::TrainConfig;
+use crate::metrics::EpochAccumulator;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::fs;
@@ -365,14 +365,14 @@ pub fn last_checkpoints(run: &Path, n: usize) -> Result<Vec<CheckpointFiles>, Tr
 
 /// Writes the element-wise mean of the weight files `models` (safetensors files of the same
 /// network, e.g. [`CheckpointFiles::model`] of [`last_checkpoints`]) to `out`, atomically.
-/// See [`crate::checkpoint::average_safetensors`].
+/// See [`awmvs_net::checkpoint::average_safetensors`].
 pub fn average_models(models: &[PathBuf], out: &Path) -> Result<(), TrainError> {
     let bytes = models
         .iter()
         .map(|p| fs::read(p).map_err(|e| TrainError::io(p, e)))
         .collect::<Result<Vec<_>, _>>()?;
     let refs: Vec<&[u8]> = bytes.iter().map(Vec::as_slice).collect();
-    let mean = crate::checkpoint::average_safetensors(&refs).map_err(|message| {
+    let mean = awmvs_net::checkpoint::average_safetensors(&refs).map_err(|message| {
         let names: Vec<String> = models.iter().map(|p| p.display().to_string()).collect();
         TrainError::checkpoint(out, format!("averaging {}: {message}", names.join(", ")))
     })?;

@@ -5,9 +5,9 @@
 #[path = "common/synthetic.rs"]
 mod synthetic;
 
-use awmvs_net::data::{SceneSource, ValSplit};
-use awmvs_net::train::checkpoint::{self, LATEST_FILE};
-use awmvs_net::train::{
+use awmvs_train::checkpoint::{self, LATEST_FILE};
+use awmvs_train::data::{SceneSource, ValSplit};
+use awmvs_train::{
     Event, RunOutcome, Split, TrainConfig, TrainData, TrainError, Trainer, read_metrics,
 };
 use std::path::{Path, PathBuf};
@@ -324,4 +324,22 @@ fn stop_flag_saves_a_checkpoint() {
     };
     assert_eq!(step, 2);
     assert_eq!(checkpoint::open(&checkpoint).unwrap().state.step, 2);
+}
+
+/// `average_models` writes the mean of the files (of one file twice: that file's weights) and
+/// names the files it cannot average.
+#[test]
+fn average_models_writes_the_mean_and_names_bad_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, _, ckpt) = one_step_run(dir.path());
+    let model = ckpt.join(checkpoint::MODEL_FILE);
+    let out = dir.path().join("mean.safetensors");
+    checkpoint::average_models(&[model.clone(), model.clone()], &out).unwrap();
+    assert_eq!(weights(&out), weights(&model));
+    let junk = dir.path().join("junk.safetensors");
+    std::fs::write(&junk, b"not a safetensors file").unwrap();
+    let err = checkpoint::average_models(&[model, junk.clone()], &out)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains(&junk.display().to_string()), "{err}");
 }
