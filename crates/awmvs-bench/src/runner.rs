@@ -177,6 +177,11 @@ mod tests {
     use super::*;
     use std::os::unix::fs::PermissionsExt;
 
+    /// Held by each test that writes and runs a script: a script written while another test
+    /// thread forks could be inherited open for writing by that child, and running it would
+    /// then fail with "text file busy" (ETXTBSY).
+    static SCRIPTS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
     /// A stand-in for the binary: a shell script with `body`, its arguments in `args.txt`.
     fn fake_exe(dir: &std::path::Path, body: &str) -> PathBuf {
         let path = dir.join("fake-awmvs");
@@ -201,6 +206,7 @@ mod tests {
 
     #[test]
     fn the_child_gets_the_case_and_its_last_line_is_parsed() {
+        let _one_at_a_time = SCRIPTS.lock().unwrap_or_else(|e| e.into_inner());
         let dir = tempfile::tempdir().unwrap();
         let exe = fake_exe(dir.path(), &format!("echo noise\necho '{LINE}'"));
         let out = runner(exe)
@@ -226,6 +232,7 @@ mod tests {
 
     #[test]
     fn failures_name_the_case_and_a_slow_child_is_killed() {
+        let _one_at_a_time = SCRIPTS.lock().unwrap_or_else(|e| e.into_inner());
         let dir = tempfile::tempdir().unwrap();
         let long = Duration::from_secs(30);
         let case = (Kind::Infer, 32, 32, 3);

@@ -1,7 +1,7 @@
 //! Timing of `eval_points` on millions of points (not a test):
 //!
 //! ```text
-//! cargo run -p awmvs-eval --release --example timing -- [POINTS_MILLIONS=3]
+//! cargo run -p awmvs-eval --release --example eval_timing -- [POINTS_MILLIONS=3]
 //! ```
 //!
 //! GT and prediction each hold POINTS_MILLIONS million points on a wavy 400 x 400 mm surface

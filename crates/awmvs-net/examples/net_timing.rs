@@ -1,6 +1,6 @@
 //! Times one `forward_train` and one `infer_streaming` on the CPU backend.
 //!
-//! `cargo run --release -p awmvs-net --example timing -- [views] [width] [height] [depths]`
+//! `cargo run --release -p awmvs-net --example net_timing -- [views] [width] [height] [depths]`
 //! (default 3 views, 160x128, D = 48).
 
 use awmvs_core::camera::mat3_from_rows;
