@@ -39,7 +39,8 @@ impl Pass {
     }
 }
 
-/// The best time of one case and pass, ours and burn-flex's.
+/// The best time of one case and pass, ours and burn-flex's. GFLOP/s count the direct
+/// convolution's multiplies, also where ours ran Winograd (so they may exceed the GEMM peak).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct ConvTiming {
     pub case: ConvCase,
@@ -50,6 +51,9 @@ pub struct ConvTiming {
     /// `2·N·C_out·H_out·W_out·K / seconds / 1e9` for each.
     pub ours_gflops: f64,
     pub burn_gflops: f64,
+    /// Our direct (im2col) kernel's time where ours ran Winograd F(2x2, 3x3) (forward and
+    /// input gradient of 3x3 layers with >= 8 channels), `None` elsewhere.
+    pub direct_seconds: Option<f64>,
 }
 
 /// The network's distinct conv2d shapes for `views` images of `height`x`width` (DRENet on every
@@ -135,6 +139,7 @@ pub fn measure_conv(case: &ConvCase, min_seconds: f64) -> Vec<ConvTiming> {
     let options = ConvOptions::new([1, 1], g.padding, g.dilation, 1);
     let flops = 2.0 * (g.batch * g.c_out * h_out * w_out * g.k()) as f64;
     let mut out = Vec::with_capacity(3);
+    let (winograd_forward, winograd_input_grad) = conv::winograd_passes(&g);
     for pass in [Pass::Forward, Pass::InputGrad, Pass::WeightGrad] {
         let ours = best_of(min_seconds, || {
             let r = match pass {
@@ -144,6 +149,15 @@ pub fn measure_conv(case: &ConvCase, min_seconds: f64) -> Vec<ConvTiming> {
             };
             std::hint::black_box(r);
         });
+        let direct = match pass {
+            Pass::Forward if winograd_forward => Some(best_of(min_seconds, || {
+                std::hint::black_box(conv::forward_direct(&g, &x, &wt, Some(&b)));
+            })),
+            Pass::InputGrad if winograd_input_grad => Some(best_of(min_seconds, || {
+                std::hint::black_box(conv::input_grad_direct(&g, &wt, &dy));
+            })),
+            _ => None,
+        };
         let burn = best_of(min_seconds, || {
             let (xt, w, dyt) = (
                 flex(x.clone(), x_shape.clone()),
@@ -167,6 +181,7 @@ pub fn measure_conv(case: &ConvCase, min_seconds: f64) -> Vec<ConvTiming> {
             burn_seconds: burn,
             ours_gflops: flops / ours / 1e9,
             burn_gflops: flops / burn / 1e9,
+            direct_seconds: direct,
         });
     }
     out

@@ -69,7 +69,11 @@ enum BenchCommand {
     /// kernels and through burn-flex (its forward and burn's generic backward), the fastest of
     /// repeated calls, at each --threads count. GFLOP/s = 2·N·C_out·H_out·W_out·C_in·kh·kw /
     /// time, and "of peak" is against the GEMM peak (a 1024³ product through the same gemm
-    /// crate) measured in the same run at the same thread count.
+    /// crate) measured in the same run at the same thread count. Where ours runs Winograd
+    /// F(2x2, 3x3) (the forward and input gradient of 3x3 layers with >= 8 channels
+    /// each way), GFLOP/s still count the direct convolution's multiplies, so they can exceed
+    /// the peak, and "vs direct" is our direct (im2col) kernel's time over Winograd's.
+    /// AWMVS_WINOGRAD=0 runs the direct kernel everywhere.
     #[command(verbatim_doc_comment)]
     Kernels(kernels::KernelsArgs),
 }

@@ -8,9 +8,11 @@
 //! - **forward:** per tile, the im2col columns of its rows (`K = C_in·kh·kw` rows of `P_t`
 //!   pixels, a few hundred KiB, reused per thread), then `out[P_t, C_out] = cols · Wᵀ` written
 //!   straight into the NCHW output (column-major destination, no scatter). 1x1 convolutions
-//!   without padding skip the copy and read the input in place.
+//!   without padding skip the copy and read the input in place. 3x3 convolutions (any
+//!   dilation) with at least 8 channels each way run Winograd F(2x2, 3x3) instead
+//!   ([`super::winograd`], 2.25x fewer multiplies); [`forward_direct`] is the im2col path.
 //! - **input gradient:** the forward on `dy` with the weights transposed and flipped and the
-//!   complementary padding `d·(k−1) − p` (exact for stride 1).
+//!   complementary padding `d·(k−1) − p` (exact for stride 1), so Winograd where it applies.
 //! - **weight gradient:** per tile, `dWᵀ[K, C_out] += cols · dy_tileᵀ`, one partial sum per rayon
 //!   job, added at the end.
 //!
@@ -18,6 +20,7 @@
 //! `x [N, C_in, H, W]`, `weight [C_out, C_in, kh, kw]`, `bias [C_out]`,
 //! `out / dy [N, C_out, H_out, W_out]` with `H_out = H + 2·p_h − d_h·(kh − 1)` (likewise W).
 
+use super::winograd;
 use gemm::Parallelism;
 use rayon::prelude::*;
 use std::cell::RefCell;
@@ -190,14 +193,14 @@ fn im2col_rows(g: &Conv2dGeometry, x_n: &[f32], y0: usize, y1: usize, cols: &mut
 
 /// A raw pointer that may cross threads; every tile writes a disjoint set of its elements.
 #[derive(Clone, Copy)]
-struct SharedMut(*mut f32);
+pub(super) struct SharedMut(pub(super) *mut f32);
 // SAFETY: used only to write disjoint elements from different rayon jobs (see each use).
 unsafe impl Send for SharedMut {}
 unsafe impl Sync for SharedMut {}
 
 impl SharedMut {
     /// The pointer (a method, so that closures capture the whole `Send` wrapper).
-    fn ptr(self) -> *mut f32 {
+    pub(super) fn ptr(self) -> *mut f32 {
         self.0
     }
 }
@@ -231,7 +234,8 @@ fn with_cols<R>(
     })
 }
 
-/// The convolution `out = conv(x, weight) + bias`.
+/// The convolution `out = conv(x, weight) + bias`: by Winograd F(2x2, 3x3) where it applies
+/// ([`super::winograd::applies`], unless `AWMVS_WINOGRAD=0`), by [`forward_direct`] otherwise.
 ///
 /// # Shapes
 /// `x [N, C_in, H, W]`, `weight [C_out, C_in, kh, kw]`, `bias [C_out]` → `[N, C_out, H_out, W_out]`
@@ -239,6 +243,25 @@ fn with_cols<R>(
 /// # Panics
 /// When the slice lengths do not match `g`, or `g` is not [`Conv2dGeometry::supported`].
 pub fn forward(g: &Conv2dGeometry, x: &[f32], weight: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
+    if winograd::enabled() && winograd::applies(g) {
+        return winograd::forward(g, x, weight, bias);
+    }
+    forward_direct(g, x, weight, bias)
+}
+
+/// The convolution `out = conv(x, weight) + bias` as im2col GEMMs (any supported geometry).
+///
+/// # Shapes
+/// `x [N, C_in, H, W]`, `weight [C_out, C_in, kh, kw]`, `bias [C_out]` → `[N, C_out, H_out, W_out]`
+///
+/// # Panics
+/// When the slice lengths do not match `g`, or `g` is not [`Conv2dGeometry::supported`].
+pub fn forward_direct(
+    g: &Conv2dGeometry,
+    x: &[f32],
+    weight: &[f32],
+    bias: Option<&[f32]>,
+) -> Vec<f32> {
     assert!(g.supported(), "conv2d kernel: unsupported geometry {g:?}");
     let (h_out, w_out) = g.out_hw();
     let hw_out = h_out * w_out;
@@ -288,15 +311,43 @@ pub fn forward(g: &Conv2dGeometry, x: &[f32], weight: &[f32], bias: Option<&[f32
     out
 }
 
-/// The gradient of the loss with respect to `x`, given `dy` (the gradient of the output).
+/// The gradient of the loss with respect to `x`, given `dy` (the gradient of the output): the
+/// forward of `dy` with the flipped, transposed weights (by Winograd where it applies).
 ///
 /// # Shapes
 /// `weight [C_out, C_in, kh, kw]`, `dy [N, C_out, H_out, W_out]` → `[N, C_in, H, W]`
 pub fn input_grad(g: &Conv2dGeometry, weight: &[f32], dy: &[f32]) -> Vec<f32> {
     assert!(g.supported(), "conv2d kernel: unsupported geometry {g:?}");
-    let t = g.transposed();
+    let dx = forward(&g.transposed(), dy, &flipped_weights(g, weight), None);
+    debug_assert_eq!(dx.len(), g.batch * g.c_in * g.height * g.width);
+    dx
+}
+
+/// [`input_grad`] on the direct kernel only (for comparisons).
+///
+/// # Shapes
+/// `weight [C_out, C_in, kh, kw]`, `dy [N, C_out, H_out, W_out]` → `[N, C_in, H, W]`
+pub fn input_grad_direct(g: &Conv2dGeometry, weight: &[f32], dy: &[f32]) -> Vec<f32> {
+    assert!(g.supported(), "conv2d kernel: unsupported geometry {g:?}");
+    forward_direct(&g.transposed(), dy, &flipped_weights(g, weight), None)
+}
+
+/// Whether Winograd runs the forward pass and the input gradient of `g`.
+pub fn winograd_passes(g: &Conv2dGeometry) -> (bool, bool) {
+    let on = winograd::enabled() && g.supported();
+    (
+        on && winograd::applies(g),
+        on && winograd::applies(&g.transposed()),
+    )
+}
+
+/// The weights of the input gradient's convolution: transposed and flipped,
+/// `w_t[ci, co, ky, kx] = weight[co, ci, kh−1−ky, kw−1−kx]`.
+///
+/// # Shapes
+/// `weight [C_out, C_in, kh, kw]` → `[C_in, C_out, kh, kw]`
+fn flipped_weights(g: &Conv2dGeometry, weight: &[f32]) -> Vec<f32> {
     let (kh, kw) = (g.kh, g.kw);
-    // w_t[ci, co, ky, kx] = weight[co, ci, kh−1−ky, kw−1−kx]
     let mut w_t = vec![0.0f32; weight.len()];
     for co in 0..g.c_out {
         for ci in 0..g.c_in {
@@ -308,9 +359,7 @@ pub fn input_grad(g: &Conv2dGeometry, weight: &[f32], dy: &[f32]) -> Vec<f32> {
             }
         }
     }
-    let dx = forward(&t, dy, &w_t, None);
-    debug_assert_eq!(dx.len(), g.batch * g.c_in * g.height * g.width);
-    dx
+    w_t
 }
 
 /// The gradient with respect to the weights.

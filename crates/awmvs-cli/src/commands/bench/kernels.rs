@@ -45,8 +45,17 @@ pub fn run(a: KernelsArgs) -> Result<()> {
     let cases = network_conv_cases(a.height, a.width, a.views);
     let mut results = Vec::new();
     println!(
-        "{:<24} {:<12} {:>7} {:>9} {:>9} {:>8} {:>8} {:>7} {:>7}",
-        "layer", "pass", "threads", "ours ms", "burn ms", "ours GF", "burn GF", "ours %", "speedup"
+        "{:<24} {:<12} {:>7} {:>9} {:>9} {:>8} {:>8} {:>7} {:>7} {:>10}",
+        "layer",
+        "pass",
+        "threads",
+        "ours ms",
+        "burn ms",
+        "ours GF",
+        "burn GF",
+        "ours %",
+        "speedup",
+        "vs direct"
     );
     for &threads in &a.threads {
         let pool = rayon::ThreadPoolBuilder::new()
@@ -57,8 +66,11 @@ pub fn run(a: KernelsArgs) -> Result<()> {
         pool.install(|| {
             for case in &cases {
                 for t in measure_conv(case, a.seconds) {
+                    let vs_direct = t
+                        .direct_seconds
+                        .map_or("-".to_string(), |d| format!("{:.2}x", d / t.ours_seconds));
                     println!(
-                        "{:<24} {:<12} {:>7} {:>9.2} {:>9.2} {:>8.1} {:>8.1} {:>6.0}% {:>6.2}x",
+                        "{:<24} {:<12} {:>7} {:>9.2} {:>9.2} {:>8.1} {:>8.1} {:>6.0}% {:>6.2}x {:>10}",
                         t.case.name,
                         t.pass.name(),
                         threads,
@@ -67,7 +79,8 @@ pub fn run(a: KernelsArgs) -> Result<()> {
                         t.ours_gflops,
                         t.burn_gflops,
                         100.0 * t.ours_gflops / peak,
-                        t.burn_seconds / t.ours_seconds
+                        t.burn_seconds / t.ours_seconds,
+                        vs_direct
                     );
                     results.push(t);
                 }

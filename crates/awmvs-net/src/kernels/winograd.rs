@@ -1,0 +1,532 @@
+//! Winograd F(2x2, 3x3): the 3x3, stride-1, undilated convolution with 2.25x fewer multiplies
+//! than the direct (im2col) product, for the forward pass and so for the input gradient (which
+//! is the forward of the flipped weights, `conv2d::input_grad`).
+//!
+//! Each 2x2 output tile is `Y = Aᵀ [Σ_ci (G g Gᵀ) ⊙ (Bᵀ d B)] A` (Lavin & Gray 2016), with `d` the
+//! tile's 4x4 input window and `g` the 3x3 kernel: 16 products per tile and input channel where
+//! the direct conv has 36. The sum over input channels is 16 GEMMs per block of tiles, one per
+//! position `ξ` of the 4x4 transformed tile: `M_ξ[T, C_out] = V_ξ[T, C_in] · U_ξ[C_in, C_out]`,
+//! tiles on the long side.
+//!
+//! - **weights:** `U = G g Gᵀ` once per call, stored `[ξ, C_out, C_in]` (f64 then rounded once).
+//! - **blocks:** the tiles of one image in raster order, cut into blocks of whole tile rows (or
+//!   equal parts of one tile row where a row is long) of about [`BLOCK_FLOATS`] floats, in
+//!   parallel. The cut depends on the geometry only, so the result is bit-identical at any
+//!   thread count.
+//! - **input transform:** per input channel and tile row, the four input rows are split into
+//!   even and odd columns, so that `Bᵀ d B` is contiguous (vectorised) arithmetic over the
+//!   tiles of the row.
+//! - **output transform:** `Aᵀ M A` vectorised over the block's tiles, plus the bias, written
+//!   to the NCHW output (the parts of edge tiles outside the output are dropped).
+//!
+//! Exactness: the transforms only add, subtract and halve (exact scalings), so the result
+//! differs from the direct product by float rounding (tests: against the direct kernel, 1e-5).
+//!
+//! # Shapes
+//! `x [N, C_in, H, W]`, `weight [C_out, C_in, 3, 3]`, `bias [C_out]` →
+//! `[N, C_out, H + 2·p_h − 2, W + 2·p_w − 2]`
+
+use super::conv2d::{Conv2dGeometry, SharedMut};
+use gemm::Parallelism;
+use rayon::prelude::*;
+use std::cell::RefCell;
+
+/// Floats of a block's transformed input and products (`16·T·(C_in + C_out)`), about: half a
+/// MiB, so that they stay in a core's L2 cache between the transforms and the GEMMs.
+const BLOCK_FLOATS: usize = 1 << 17;
+/// Fewest and most tiles per block (its GEMMs' `m`).
+const BLOCK_TILES: [usize; 2] = [64, 512];
+/// Fewest input channels (the GEMMs' `k`) and output channels (their `n`) for which Winograd is
+/// faster than the direct kernel on this project's machine (at 160x128, one thread: 1.3–1.5x at
+/// 32–96 input channels, 0.9–1.1x at 16, 0.75x at 8). Narrower layers (DRENet's first two,
+/// the gate's 32→4, the depth logit) stay on the direct kernel.
+pub const MIN_CHANNELS: [usize; 2] = [32, 16];
+/// Positions of the transformed 4x4 tile.
+const XI: usize = 16;
+
+/// The environment variable that switches Winograd off: `AWMVS_WINOGRAD=0` runs every 3x3
+/// convolution on the direct kernel (for before/after comparisons with one binary).
+pub const WINOGRAD_ENV: &str = "AWMVS_WINOGRAD";
+
+/// Whether Winograd is in use (`AWMVS_WINOGRAD` is not `0`). Read once per process.
+pub fn enabled() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var(WINOGRAD_ENV).map_or(true, |v| v != "0"))
+}
+
+/// Whether [`forward`] handles the geometry: a supported 3x3 undilated convolution (any
+/// padding) with at least [`MIN_CHANNELS`] input and output channels. Dilated layers stay on
+/// the direct kernel: run as one Winograd convolution per residue class of the pixels, they
+/// were no faster (0.9–1.0x measured).
+pub fn applies(g: &Conv2dGeometry) -> bool {
+    g.kh == 3
+        && g.kw == 3
+        && g.dilation == [1, 1]
+        && g.c_in >= MIN_CHANNELS[0]
+        && g.c_out >= MIN_CHANNELS[1]
+        && g.supported()
+}
+
+/// `U = G g Gᵀ` for every (output, input) channel pair, stored `u[(ξ·C_out + co)·C_in + ci]`.
+///
+/// # Shapes
+/// `weight [C_out, C_in, 3, 3]` → `[16, C_out, C_in]`
+fn transform_weights(c_out: usize, c_in: usize, weight: &[f32]) -> Vec<f32> {
+    let mut u = vec![0.0f32; XI * c_out * c_in];
+    for co in 0..c_out {
+        for ci in 0..c_in {
+            let w = &weight[(co * c_in + ci) * 9..(co * c_in + ci + 1) * 9];
+            let g = |r: usize, c: usize| w[r * 3 + c] as f64;
+            // t = G g: 4 rows of 3.
+            let mut t = [[0.0f64; 3]; 4];
+            for c in 0..3 {
+                t[0][c] = g(0, c);
+                t[1][c] = 0.5 * (g(0, c) + g(1, c) + g(2, c));
+                t[2][c] = 0.5 * (g(0, c) - g(1, c) + g(2, c));
+                t[3][c] = g(2, c);
+            }
+            for (a, row) in t.iter().enumerate() {
+                let v = [
+                    row[0],
+                    0.5 * (row[0] + row[1] + row[2]),
+                    0.5 * (row[0] - row[1] + row[2]),
+                    row[2],
+                ];
+                for (b, &val) in v.iter().enumerate() {
+                    u[((a * 4 + b) * c_out + co) * c_in + ci] = val as f32;
+                }
+            }
+        }
+    }
+    u
+}
+
+/// A block of tiles of one image: tile rows `ty0..ty1`, tile columns `tx0..tx1` (tile
+/// `(ty, tx)` has the outputs `(2ty + r, 2tx + c)`, `r, c ∈ {0, 1}`).
+#[derive(Debug, Clone, Copy)]
+struct Block {
+    n: usize,
+    ty0: usize,
+    ty1: usize,
+    tx0: usize,
+    tx1: usize,
+}
+
+impl Block {
+    fn cols(&self) -> usize {
+        self.tx1 - self.tx0
+    }
+
+    fn len(&self) -> usize {
+        (self.ty1 - self.ty0) * self.cols()
+    }
+}
+
+/// The blocks of every image: whole tile rows, about [`BLOCK_FLOATS`]` / (16·(C_in + C_out))`
+/// tiles a block (within [`BLOCK_TILES`]), or equal parts of one tile row where a row alone
+/// has more than the most. Depends on the geometry only.
+fn blocks(g: &Conv2dGeometry) -> Vec<Block> {
+    let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
+    let (tiles_y, tiles_x) = (h_out.div_ceil(2), w_out.div_ceil(2));
+    let mut out = Vec::new();
+    if tiles_y == 0 || tiles_x == 0 {
+        return out;
+    }
+    let target = (BLOCK_FLOATS / (XI * (g.c_in + g.c_out))).clamp(BLOCK_TILES[0], BLOCK_TILES[1]);
+    let chunk_x = tiles_x.div_ceil(tiles_x.div_ceil(BLOCK_TILES[1]));
+    let rows = (target / tiles_x).clamp(1, tiles_y);
+    for n in 0..g.batch {
+        for ty0 in (0..tiles_y).step_by(rows) {
+            for tx0 in (0..tiles_x).step_by(chunk_x) {
+                out.push(Block {
+                    n,
+                    ty0,
+                    ty1: (ty0 + rows).min(tiles_y),
+                    tx0,
+                    tx1: (tx0 + chunk_x).min(tiles_x),
+                });
+            }
+        }
+    }
+    out
+}
+
+/// Per-thread buffers: the block's transformed input `[16, C_in, T]`, its products
+/// `[16, C_out, T]`, and the scratch rows of the transforms.
+#[derive(Default)]
+struct Scratch {
+    v: Vec<f32>,
+    m: Vec<f32>,
+    rows: Vec<f32>,
+}
+
+thread_local! {
+    static SCRATCH: RefCell<Scratch> = RefCell::new(Scratch::default());
+}
+
+fn grow(buf: &mut Vec<f32>, len: usize) {
+    if buf.len() < len {
+        buf.resize(len, 0.0);
+    }
+}
+
+/// The tile columns `lo..hi` of `0..l` whose even and odd input columns, `col0 + 2j` and
+/// `col0 + 2j + 1`, both lie in `0..w` (`col0` is negative where the padding begins).
+fn interior(col0: isize, w: usize, l: usize) -> (usize, usize) {
+    let lo = if col0 >= 0 { 0 } else { (1 - col0) / 2 };
+    let last = w as isize - 2 - col0;
+    let hi = if last < 0 { 0 } else { last / 2 + 1 };
+    let lo = (lo as usize).min(l);
+    (lo, (hi as usize).clamp(lo, l))
+}
+
+/// `even[j] = src[i0 + 2j]`, `odd[j] = src[i0 + 2j + 1]` (all inside `src`).
+fn deinterleave(src: &[f32], i0: usize, even: &mut [f32], odd: &mut [f32]) {
+    let s = &src[i0..i0 + 2 * even.len()];
+    for ((e, o), p) in even.iter_mut().zip(odd.iter_mut()).zip(s.chunks_exact(2)) {
+        *e = p[0];
+        *o = p[1];
+    }
+}
+
+simd_fn! {
+    /// The row pass of `Bᵀ d B`, elementwise over `len` columns: `u0 = d0 − d2`, `u1 = d1 + d2`,
+    /// `u2 = d2 − d1`, `u3 = d1 − d3`, with `d_r = d[r·len..]` and `u_a = u[a·len..]`.
+    fn rows_bt(d: &[f32], u: &mut [f32], len: usize) {
+        let (d0, d1, d2, d3) = (&d[..len], &d[len..2 * len], &d[2 * len..3 * len], &d[3 * len..4 * len]);
+        let (u0, rest) = u.split_at_mut(len);
+        let (u1, rest) = rest.split_at_mut(len);
+        let (u2, rest) = rest.split_at_mut(len);
+        let u3 = &mut rest[..len];
+        for i in 0..len {
+            u0[i] = d0[i] - d2[i];
+            u1[i] = d1[i] + d2[i];
+            u2[i] = d2[i] - d1[i];
+            u3[i] = d1[i] - d3[i];
+        }
+    }
+}
+
+simd_fn! {
+    /// The column pass of `Bᵀ d B` for `cols` tiles of one tile row: row `a` of the row pass is
+    /// `u[a·2l..]`, its even columns then its odd ones (`l = cols + 1` each); tile `j` has the
+    /// columns `(e[j], o[j], e[j+1], o[j+1])`. Writes `v[ξ·cols + j]`, `ξ = 4a + b`:
+    /// `w0 = c0 − c2`, `w1 = c1 + c2`, `w2 = c2 − c1`, `w3 = c1 − c3`.
+    fn cols_b(u: &[f32], cols: usize, v: &mut [f32]) {
+        let l = cols + 1;
+        for (a, out) in v.chunks_exact_mut(4 * cols).take(4).enumerate() {
+            let e = &u[a * 2 * l..a * 2 * l + l];
+            let o = &u[a * 2 * l + l..(a + 1) * 2 * l];
+            let (v0, rest) = out.split_at_mut(cols);
+            let (v1, rest) = rest.split_at_mut(cols);
+            let (v2, v3) = rest.split_at_mut(cols);
+            let (el, er) = (&e[..cols], &e[1..=cols]);
+            let (ol, or) = (&o[..cols], &o[1..=cols]);
+            for j in 0..cols {
+                v0[j] = el[j] - er[j];
+                v1[j] = ol[j] + er[j];
+                v2[j] = er[j] - ol[j];
+                v3[j] = ol[j] - or[j];
+            }
+        }
+    }
+}
+
+simd_fn! {
+    /// `Aᵀ M A` for `t` tiles: `M_ξ = m[ξ·stride..][..t]`; writes `y[q·t + i]` for the tile's
+    /// outputs `q = (0,0), (0,1), (1,0), (1,1)`.
+    fn output_transform(m: &[f32], stride: usize, t: usize, y: &mut [f32]) {
+        let s = |xi: usize| &m[xi * stride..xi * stride + t];
+        let (m0, m1, m2, m3) = (s(0), s(1), s(2), s(3));
+        let (m4, m5, m6, m7) = (s(4), s(5), s(6), s(7));
+        let (m8, m9, m10, m11) = (s(8), s(9), s(10), s(11));
+        let (m12, m13, m14, m15) = (s(12), s(13), s(14), s(15));
+        let (y00, rest) = y.split_at_mut(t);
+        let (y01, rest) = rest.split_at_mut(t);
+        let (y10, rest) = rest.split_at_mut(t);
+        let y11 = &mut rest[..t];
+        for i in 0..t {
+            // Rows: s0 = M0 + M1 + M2, s1 = M1 − M2 − M3 (row a of M is m[4a..4a + 4]).
+            let s00 = m0[i] + m4[i] + m8[i];
+            let s01 = m1[i] + m5[i] + m9[i];
+            let s02 = m2[i] + m6[i] + m10[i];
+            let s03 = m3[i] + m7[i] + m11[i];
+            let s10 = m4[i] - m8[i] - m12[i];
+            let s11 = m5[i] - m9[i] - m13[i];
+            let s12 = m6[i] - m10[i] - m14[i];
+            let s13 = m7[i] - m11[i] - m15[i];
+            y00[i] = s00 + s01 + s02;
+            y01[i] = s01 - s02 - s03;
+            y10[i] = s10 + s11 + s12;
+            y11[i] = s11 - s12 - s13;
+        }
+    }
+}
+
+/// The convolution `out = conv(x, weight) + bias` by Winograd F(2x2, 3x3).
+///
+/// # Shapes
+/// `x [N, C_in, H, W]`, `weight [C_out, C_in, 3, 3]`, `bias [C_out]` → `[N, C_out, H_out, W_out]`
+///
+/// # Panics
+/// When the slice lengths do not match `g`, or [`applies`] is false for `g`.
+pub fn forward(g: &Conv2dGeometry, x: &[f32], weight: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
+    assert!(applies(g), "winograd kernel: unsupported geometry {g:?}");
+    let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
+    assert_eq!(
+        x.len(),
+        g.batch * g.c_in * g.height * g.width,
+        "winograd: x"
+    );
+    assert_eq!(weight.len(), g.c_out * g.c_in * 9, "winograd: weight");
+    if let Some(b) = bias {
+        assert_eq!(b.len(), g.c_out, "winograd: bias");
+    }
+    let u = transform_weights(g.c_out, g.c_in, weight);
+    let len = g.batch * g.c_out * h_out * w_out;
+    // Not zeroed: the blocks write every element once (each output pixel lies in exactly one
+    // tile; the tests compare every element with the direct kernel).
+    let mut out: Vec<f32> = Vec::with_capacity(len);
+    let dst = SharedMut(out.as_mut_ptr());
+    blocks(g).into_par_iter().for_each(|b| {
+        SCRATCH.with(|s| run_block(g, x, &u, bias, b, &mut s.borrow_mut(), dst));
+    });
+    // SAFETY: every one of the `len` elements was written above (see the comment there).
+    unsafe { out.set_len(len) };
+    out
+}
+
+/// One block: the input transform of its tiles, the 16 GEMMs, the output transform.
+fn run_block(
+    g: &Conv2dGeometry,
+    x: &[f32],
+    u: &[f32],
+    bias: Option<&[f32]>,
+    b: Block,
+    s: &mut Scratch,
+    dst: SharedMut,
+) {
+    let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
+    let (h, w) = (g.height, g.width);
+    let [ph, pw] = g.padding;
+    let (t, cols) = (b.len(), b.cols());
+    let l = cols + 1;
+    grow(&mut s.v, XI * g.c_in * t);
+    grow(&mut s.m, XI * g.c_out * t);
+    grow(&mut s.rows, 16 * l + 16 * cols + 4 * t);
+    let (d, rest) = s.rows.split_at_mut(8 * l);
+    let (ur, rest) = rest.split_at_mut(8 * l);
+    let (vt, rest) = rest.split_at_mut(16 * cols);
+    let y4 = &mut rest[..4 * t];
+
+    // Input transform: V[ξ, ci, i] for the block's tiles i = (ty − ty0)·cols + (tx − tx0).
+    let x_n = &x[b.n * g.c_in * h * w..(b.n + 1) * g.c_in * h * w];
+    // Input column of tile column 0's even column (negative in the padding).
+    let col0 = (2 * b.tx0) as isize - pw as isize;
+    let (lo, hi) = interior(col0, w, l);
+    for ci in 0..g.c_in {
+        let plane = &x_n[ci * h * w..(ci + 1) * h * w];
+        for ty in b.ty0..b.ty1 {
+            for (r, row) in d.chunks_exact_mut(2 * l).enumerate() {
+                // Input row 2·ty + r − p_h, split into even and odd columns from 2·tx0 − p_w.
+                let iy = (2 * ty + r).wrapping_sub(ph);
+                if iy >= h {
+                    row.fill(0.0);
+                    continue;
+                }
+                let src = &plane[iy * w..(iy + 1) * w];
+                let (even, odd) = row.split_at_mut(l);
+                // Columns partly or wholly in the padding, one at a time.
+                let at = |ix: isize| usize::try_from(ix).ok().and_then(|i| src.get(i));
+                for j in (0..lo).chain(hi..l) {
+                    let ix = col0 + 2 * j as isize;
+                    even[j] = at(ix).copied().unwrap_or(0.0);
+                    odd[j] = at(ix + 1).copied().unwrap_or(0.0);
+                }
+                deinterleave(
+                    src,
+                    (col0 + 2 * lo as isize) as usize,
+                    &mut even[lo..hi],
+                    &mut odd[lo..hi],
+                );
+            }
+            rows_bt(d, ur, 2 * l);
+            cols_b(ur, cols, vt);
+            let base = ci * t + (ty - b.ty0) * cols;
+            for xi in 0..XI {
+                let at = xi * g.c_in * t + base;
+                s.v[at..at + cols].copy_from_slice(&vt[xi * cols..(xi + 1) * cols]);
+            }
+        }
+    }
+
+    // M_ξ[T, C_out] = V_ξ[T, C_in] · U_ξ[C_in, C_out], stored M[ξ, co, i].
+    for xi in 0..XI {
+        // SAFETY: dst(i, co) = m[(ξ·C_out + co)·T + i], lhs(i, ci) = v[(ξ·C_in + ci)·T + i] and
+        // rhs(ci, co) = u[(ξ·C_out + co)·C_in + ci] lie inside the buffers grown above.
+        unsafe {
+            gemm::gemm(
+                t,
+                g.c_out,
+                g.c_in,
+                s.m.as_mut_ptr().add(xi * g.c_out * t),
+                t as isize,
+                1,
+                false,
+                s.v.as_ptr().add(xi * g.c_in * t),
+                t as isize,
+                1,
+                u.as_ptr().add(xi * g.c_out * g.c_in),
+                g.c_in as isize,
+                1,
+                0.0,
+                1.0,
+                false,
+                false,
+                false,
+                Parallelism::None,
+            );
+        }
+    }
+
+    // Output transform and bias, into the NCHW output.
+    for co in 0..g.c_out {
+        output_transform(&s.m[co * t..], g.c_out * t, t, y4);
+        let bias_co = bias.map_or(0.0, |bv| bv[co]);
+        let (y00, rest) = y4.split_at(t);
+        let (y01, rest) = rest.split_at(t);
+        let (y10, y11) = rest.split_at(t);
+        for ty in b.ty0..b.ty1 {
+            let i0 = (ty - b.ty0) * cols;
+            for (r, (ya, yb)) in [(y00, y01), (y10, y11)].into_iter().enumerate() {
+                let oy = 2 * ty + r;
+                if oy >= h_out {
+                    break;
+                }
+                let row = ((b.n * g.c_out + co) * h_out + oy) * w_out;
+                // Whole pairs, contiguous: a vectorisable interleave.
+                let pairs = ((w_out - 2 * b.tx0) / 2).min(cols);
+                let (ya_p, yb_p) = (&ya[i0..i0 + pairs], &yb[i0..i0 + pairs]);
+                // SAFETY: pixels (oy, 2·tx0 .. 2·(tx0 + pairs)) lie inside row oy of (n, co) of
+                // `out` and belong to this block alone.
+                unsafe {
+                    let p = dst.ptr().add(row + 2 * b.tx0);
+                    for j in 0..pairs {
+                        p.add(2 * j).write(ya_p[j] + bias_co);
+                        p.add(2 * j + 1).write(yb_p[j] + bias_co);
+                    }
+                }
+                if pairs < cols {
+                    // The last tile column's single pixel (odd W_out).
+                    // SAFETY: pixel (oy, 2·(tx0 + pairs)) < W_out, this block's alone.
+                    unsafe {
+                        dst.ptr()
+                            .add(row + 2 * (b.tx0 + pairs))
+                            .write(ya[i0 + pairs] + bias_co);
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::conv2d;
+
+    fn values(len: usize, seed: u32) -> Vec<f32> {
+        crate::kernels::test_values(len, seed, 777, -0.5, 0.5)
+    }
+
+    fn geometry(
+        batch: usize,
+        c_in: usize,
+        c_out: usize,
+        h: usize,
+        w: usize,
+        p: usize,
+    ) -> Conv2dGeometry {
+        Conv2dGeometry {
+            batch,
+            c_in,
+            c_out,
+            height: h,
+            width: w,
+            kh: 3,
+            kw: 3,
+            dilation: [1, 1],
+            padding: [p, p],
+        }
+    }
+
+    #[test]
+    fn matches_the_direct_kernel_on_odd_shapes() {
+        // Odd and even output sizes (edge tiles half outside), paddings 0–2, batch 2, a row
+        // longer than the most tiles a block takes (1203 wide: 602 tiles, two parts), several
+        // rows per block, channel counts that are not multiples of the GEMM's tiles, and the
+        // network's widest (96 in).
+        let cases = [
+            (2, 32, 16, 13, 11, 1),
+            (1, 33, 17, 7, 9, 0),
+            (1, 32, 20, 10, 10, 2),
+            (1, 32, 16, 3, 1203, 1),
+            (2, 40, 19, 33, 17, 1),
+            (1, 48, 64, 24, 40, 1),
+            (1, 96, 32, 9, 14, 1),
+            (1, 35, 16, 2, 2, 2),
+        ];
+        for (i, &(batch, c_in, c_out, h, w, p)) in cases.iter().enumerate() {
+            let g = geometry(batch, c_in, c_out, h, w, p);
+            assert!(applies(&g), "case {i}");
+            let x = values(batch * c_in * h * w, 10 + i as u32);
+            let wt = values(c_out * c_in * 9, 20 + i as u32);
+            let b = values(c_out, 30 + i as u32);
+            let ours = forward(&g, &x, &wt, Some(&b));
+            let direct = conv2d::forward_direct(&g, &x, &wt, Some(&b));
+            assert_eq!(ours.len(), direct.len(), "case {i}: lengths");
+            let scale = direct.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            for (j, (a, d)) in ours.iter().zip(&direct).enumerate() {
+                assert!((a - d).abs() <= 1e-5 * scale, "case {i}[{j}]: {a} vs {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn results_are_bit_identical_at_any_thread_count() {
+        let g = geometry(2, 32, 17, 37, 29, 1);
+        let x = values(2 * 32 * 37 * 29, 1);
+        let wt = values(17 * 32 * 9, 2);
+        let run = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| forward(&g, &x, &wt, None))
+        };
+        let one = run(1);
+        for threads in [2, 3] {
+            assert!(run(threads) == one, "{threads} threads differ from 1");
+        }
+    }
+
+    #[test]
+    fn narrow_dilated_and_non_3x3_convolutions_are_left_to_the_direct_kernel() {
+        assert!(applies(&geometry(1, 32, 16, 8, 8, 1)));
+        assert!(!applies(&geometry(1, 16, 32, 8, 8, 1)), "16 input channels");
+        assert!(!applies(&geometry(1, 32, 4, 8, 8, 1)), "4 output channels");
+        let dilated = Conv2dGeometry {
+            dilation: [2, 2],
+            padding: [2, 2],
+            ..geometry(1, 32, 32, 8, 8, 1)
+        };
+        assert!(!applies(&dilated), "dilation 2");
+        let pointwise = Conv2dGeometry {
+            kh: 1,
+            kw: 1,
+            padding: [0, 0],
+            ..geometry(1, 32, 32, 8, 8, 1)
+        };
+        assert!(!applies(&pointwise), "1x1");
+    }
+}
