@@ -66,8 +66,15 @@ fn init_logging(verbose: u8, quiet: bool) {
 }
 
 fn main() -> std::process::ExitCode {
+    // Before any large allocation: fewer page faults for the network's tensors (awmvs-core's
+    // alloc module; `AWMVS_MALLOC=system` leaves glibc as it is).
+    let tuned = awmvs_core::alloc::tune_system_allocator();
     let cli = Cli::parse();
     init_logging(cli.verbose, cli.quiet);
+    tracing::debug!(
+        tuned,
+        "system allocator tuning (AWMVS_MALLOC=system turns it off)"
+    );
     let result = match cli.command {
         Command::Synth(args) => commands::synth::run(args),
         Command::Info(args) => commands::info::run(args),
