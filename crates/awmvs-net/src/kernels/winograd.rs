@@ -78,13 +78,12 @@ fn transform_weights(c_out: usize, c_in: usize, weight: &[f32]) -> Vec<f32> {
             let w = &weight[(co * c_in + ci) * 9..(co * c_in + ci + 1) * 9];
             let g = |r: usize, c: usize| w[r * 3 + c] as f64;
             // t = G g: 4 rows of 3.
-            let mut t = [[0.0f64; 3]; 4];
-            for c in 0..3 {
-                t[0][c] = g(0, c);
-                t[1][c] = 0.5 * (g(0, c) + g(1, c) + g(2, c));
-                t[2][c] = 0.5 * (g(0, c) - g(1, c) + g(2, c));
-                t[3][c] = g(2, c);
-            }
+            let t: [[f64; 3]; 4] = [
+                std::array::from_fn(|c| g(0, c)),
+                std::array::from_fn(|c| 0.5 * (g(0, c) + g(1, c) + g(2, c))),
+                std::array::from_fn(|c| 0.5 * (g(0, c) - g(1, c) + g(2, c))),
+                std::array::from_fn(|c| g(2, c)),
+            ];
             for (a, row) in t.iter().enumerate() {
                 let v = [
                     row[0],
