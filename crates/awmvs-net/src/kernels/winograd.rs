@@ -188,6 +188,22 @@ fn deinterleave(src: &[f32], i0: usize, even: &mut [f32], odd: &mut [f32]) {
     }
 }
 
+/// The 1-D transform `Bᵀ x`, elementwise over `y`'s length: `y = (x0 − x2, x1 + x2, x2 − x1,
+/// x1 − x3)`. Both passes of `Bᵀ d B` are this one (inlined into each `simd_fn!` variant).
+#[inline(always)]
+fn bt_1d(x: [&[f32]; 4], y: [&mut [f32]; 4]) {
+    let [y0, y1, y2, y3] = y;
+    let n = y0.len();
+    let [x0, x1, x2, x3] = x.map(|s| &s[..n]);
+    let (y1, y2, y3) = (&mut y1[..n], &mut y2[..n], &mut y3[..n]);
+    for i in 0..n {
+        y0[i] = x0[i] - x2[i];
+        y1[i] = x1[i] + x2[i];
+        y2[i] = x2[i] - x1[i];
+        y3[i] = x1[i] - x3[i];
+    }
+}
+
 simd_fn! {
     /// The row pass of `Bᵀ d B`, elementwise over `len` columns: `u0 = d0 − d2`, `u1 = d1 + d2`,
     /// `u2 = d2 − d1`, `u3 = d1 − d3`, with `d_r = d[r·len..]` and `u_a = u[a·len..]`.
@@ -197,12 +213,7 @@ simd_fn! {
         let (u1, rest) = rest.split_at_mut(len);
         let (u2, rest) = rest.split_at_mut(len);
         let u3 = &mut rest[..len];
-        for i in 0..len {
-            u0[i] = d0[i] - d2[i];
-            u1[i] = d1[i] + d2[i];
-            u2[i] = d2[i] - d1[i];
-            u3[i] = d1[i] - d3[i];
-        }
+        bt_1d([d0, d1, d2, d3], [u0, u1, u2, u3]);
     }
 }
 
@@ -219,14 +230,8 @@ simd_fn! {
             let (v0, rest) = out.split_at_mut(cols);
             let (v1, rest) = rest.split_at_mut(cols);
             let (v2, v3) = rest.split_at_mut(cols);
-            let (el, er) = (&e[..cols], &e[1..=cols]);
-            let (ol, or) = (&o[..cols], &o[1..=cols]);
-            for j in 0..cols {
-                v0[j] = el[j] - er[j];
-                v1[j] = ol[j] + er[j];
-                v2[j] = er[j] - ol[j];
-                v3[j] = ol[j] - or[j];
-            }
+            // (c0, c1, c2, c3) = (e[j], o[j], e[j+1], o[j+1])
+            bt_1d([&e[..cols], &o[..cols], &e[1..=cols], &o[1..=cols]], [v0, v1, v2, v3]);
         }
     }
 }
