@@ -6,14 +6,17 @@
 #
 #   bash benches/gpu_check.sh [BIN] [OUT]
 #
-#   BIN  the awmvs binary (default: ./awmvs beside this script, else target/release/awmvs)
+#   BIN  the awmvs binary, or it gzipped (default: awmvs or awmvs.gz beside this script, else
+#        target/release/awmvs); a .gz is unpacked into OUT first
 #   OUT  folder for the logs and outputs (default: $OUT if set, else gpu-check); GPU.md there
 #        is the report to paste into docs/performance.md
 #
 # Making BIN, on the development machine (a separate target dir keeps the CPU build intact):
 #
-#   CARGO_TARGET_DIR=target-wgpu cargo build --release -p awmvs-cli --features wgpu
-#   strip -o awmvs target-wgpu/release/awmvs      # about 40 MB; the copy limit is 64 MiB
+#   CARGO_TARGET_DIR=target-wgpu cargo build --release -p awmvs-cli --features wgpu  # ~30 min
+#   strip -o awmvs target-wgpu/release/awmvs && gzip -9 awmvs
+#
+# (552 MB as built, 78 MB stripped, 22 MB gzipped: the device copy limit is 64 MiB.)
 #
 # The binary needs the machine's Vulkan loader (libvulkan.so.1) and the GPU's Vulkan driver,
 # nothing else. Steps (each logged to OUT/NN-*.log):
@@ -29,10 +32,15 @@ set -uo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 bin="${1:-}"
 if [[ -z "$bin" ]]; then
-    if [[ -x "$here/awmvs" ]]; then bin="$here/awmvs"; else bin="$here/../target/release/awmvs"; fi
+    for b in "$here/awmvs" "$here/awmvs.gz" "$here/../target/release/awmvs"; do
+        if [[ -f "$b" ]]; then bin="$b"; break; fi
+    done
 fi
 out="${2:-${OUT:-gpu-check}}"
 mkdir -p "$out"
+if [[ "$bin" == *.gz && -f "$bin" ]]; then
+    gzip -dc "$bin" > "$out/awmvs" && chmod +x "$out/awmvs" && bin="$out/awmvs"
+fi
 report="$out/GPU.md"
 start=$(date +%s)
 
