@@ -101,11 +101,11 @@ fi
     echo '```'
     if [[ $bench_rc -eq 0 ]]; then cat "$out/02-bench-wgpu.log"; else tail -n 30 "$out/02-bench-wgpu.log"; fi
     echo '```'
-    for d in cpu wgpu; do
+    for step in 03-demo-cpu 04-demo-wgpu; do
         echo
-        echo "## demo on $d"
+        echo "## ${step#0?-}"
         echo '```'
-        cat "$out/demo-$d/summary.txt" 2>/dev/null || tail -n 20 "$out/0$([[ $d == cpu ]] && echo 3 || echo 4)-demo-$d.log"
+        cat "$out/${step#0?-}/summary.txt" 2>/dev/null || tail -n 20 "$out/$step.log"
         echo '```'
     done
     echo

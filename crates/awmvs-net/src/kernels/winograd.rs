@@ -317,10 +317,10 @@ fn run_block(
     let l = cols + 1;
     grow(&mut s.v, XI * g.c_in * t);
     grow(&mut s.m, XI * g.c_out * t);
-    grow(&mut s.rows, 16 * l + 16 * cols + 4 * t);
+    grow(&mut s.rows, 16 * l + XI * cols + 4 * t);
     let (d, rest) = s.rows.split_at_mut(8 * l);
     let (ur, rest) = rest.split_at_mut(8 * l);
-    let (vt, rest) = rest.split_at_mut(16 * cols);
+    let (vt, rest) = rest.split_at_mut(XI * cols);
     let y4 = &mut rest[..4 * t];
 
     // Input transform: V[ξ, ci, i] for the block's tiles i = (ty − ty0)·cols + (tx − tx0).
@@ -358,8 +358,8 @@ fn run_block(
             cols_b(ur, cols, vt);
             let base = ci * t + (ty - b.ty0) * cols;
             for xi in 0..XI {
-                let at = xi * g.c_in * t + base;
-                s.v[at..at + cols].copy_from_slice(&vt[xi * cols..(xi + 1) * cols]);
+                let off = xi * g.c_in * t + base;
+                s.v[off..off + cols].copy_from_slice(&vt[xi * cols..(xi + 1) * cols]);
             }
         }
     }
