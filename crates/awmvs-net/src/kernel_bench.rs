@@ -5,7 +5,7 @@
 
 use crate::gemm_peak::{GemmShape, measure_gemm};
 use crate::hu_lstm::{CELL_DIMS, H4_CHANNELS};
-use crate::kernels::conv2d::{self as conv, Conv2dGeometry};
+use crate::kernels::conv2d::{self as conv, Conv2dGeometry, ConvKernel};
 use burn::backend::Flex;
 use burn::backend::flex::{FlexTensor, Layout};
 use burn::backend::ops::ModuleOps;
@@ -51,8 +51,10 @@ pub struct ConvTiming {
     /// `2·N·C_out·H_out·W_out·K / seconds / 1e9` for each.
     pub ours_gflops: f64,
     pub burn_gflops: f64,
-    /// Our direct (im2col) kernel's time where ours ran Winograd F(2x2, 3x3) (forward and
-    /// input gradient of 3x3 layers with >= 8 channels), `None` elsewhere.
+    /// Which of our kernels ran the pass.
+    pub kernel: ConvKernel,
+    /// Our im2col GEMM kernel's time where another of ours ran the pass (Winograd
+    /// F(2x2, 3x3), or the narrow kernel for few output channels), `None` elsewhere.
     pub direct_seconds: Option<f64>,
 }
 
@@ -139,8 +141,11 @@ pub fn measure_conv(case: &ConvCase, min_seconds: f64) -> Vec<ConvTiming> {
     let options = ConvOptions::new([1, 1], g.padding, g.dilation, 1);
     let flops = 2.0 * (g.batch * g.c_out * h_out * w_out * g.k()) as f64;
     let mut out = Vec::with_capacity(3);
-    let (winograd_forward, winograd_input_grad) = conv::winograd_passes(&g);
-    for pass in [Pass::Forward, Pass::InputGrad, Pass::WeightGrad] {
+    let kernels = conv::pass_kernels(&g);
+    for (pass, kernel) in [Pass::Forward, Pass::InputGrad, Pass::WeightGrad]
+        .into_iter()
+        .zip(kernels)
+    {
         let ours = best_of(min_seconds, || {
             let r = match pass {
                 Pass::Forward => conv::forward(&g, &x, &wt, Some(&b)),
@@ -149,15 +154,16 @@ pub fn measure_conv(case: &ConvCase, min_seconds: f64) -> Vec<ConvTiming> {
             };
             std::hint::black_box(r);
         });
-        let direct = match pass {
-            Pass::Forward if winograd_forward => Some(best_of(min_seconds, || {
-                std::hint::black_box(conv::forward_direct(&g, &x, &wt, Some(&b)));
-            })),
-            Pass::InputGrad if winograd_input_grad => Some(best_of(min_seconds, || {
-                std::hint::black_box(conv::input_grad_direct(&g, &wt, &dy));
-            })),
-            _ => None,
-        };
+        let direct = (kernel != ConvKernel::Im2col).then(|| {
+            best_of(min_seconds, || {
+                let r = match pass {
+                    Pass::Forward => conv::forward_direct(&g, &x, &wt, Some(&b)),
+                    Pass::InputGrad => conv::input_grad_direct(&g, &wt, &dy),
+                    Pass::WeightGrad => conv::weight_grad_direct(&g, &x, &dy),
+                };
+                std::hint::black_box(r);
+            })
+        });
         let burn = best_of(min_seconds, || {
             let (xt, w, dyt) = (
                 flex(x.clone(), x_shape.clone()),
@@ -181,6 +187,7 @@ pub fn measure_conv(case: &ConvCase, min_seconds: f64) -> Vec<ConvTiming> {
             burn_seconds: burn,
             ours_gflops: flops / ours / 1e9,
             burn_gflops: flops / burn / 1e9,
+            kernel,
             direct_seconds: direct,
         });
     }

@@ -69,11 +69,12 @@ enum BenchCommand {
     /// kernels and through burn-flex (its forward and burn's generic backward), the fastest of
     /// repeated calls, at each --threads count. GFLOP/s = 2·N·C_out·H_out·W_out·C_in·kh·kw /
     /// time, and "of peak" is against the GEMM peak (a 1024³ product through the same gemm
-    /// crate) measured in the same run at the same thread count. Where ours runs Winograd
-    /// F(2x2, 3x3) (the forward and input gradient of 3x3 layers with >= 8 channels
-    /// each way), GFLOP/s still count the direct convolution's multiplies, so they can exceed
-    /// the peak, and "vs direct" is our direct (im2col) kernel's time over Winograd's.
-    /// AWMVS_WINOGRAD=0 runs the direct kernel everywhere.
+    /// crate) measured in the same run at the same thread count. "kernel" says which of ours
+    /// ran: the im2col GEMM, Winograd F(2x2, 3x3) (3x3 undilated, >= 32 input and >= 16
+    /// output channels) or the narrow direct kernel (<= 8 output channels; weight gradients
+    /// <= 4). Where it is not im2col, "vs im2col" is the im2col kernel's time over its own;
+    /// Winograd's GFLOP/s still count the direct convolution's multiplies, so they can exceed
+    /// the peak. AWMVS_WINOGRAD=0 and AWMVS_NARROW=0 switch those kernels off.
     #[command(verbatim_doc_comment)]
     Kernels(kernels::KernelsArgs),
 }

@@ -20,7 +20,7 @@
 //! `x [N, C_in, H, W]`, `weight [C_out, C_in, kh, kw]`, `bias [C_out]`,
 //! `out / dy [N, C_out, H_out, W_out]` with `H_out = H + 2·p_h − d_h·(kh − 1)` (likewise W).
 
-use super::winograd;
+use super::{narrow, winograd};
 use gemm::Parallelism;
 use rayon::prelude::*;
 use std::cell::RefCell;
@@ -111,24 +111,24 @@ impl Conv2dGeometry {
     }
 
     /// Whether the input can serve as its own im2col matrix (1x1, no padding).
-    fn is_pointwise(&self) -> bool {
+    pub(super) fn is_pointwise(&self) -> bool {
         self.kh == 1 && self.kw == 1 && self.padding == [0, 0]
     }
 }
 
 /// A tile: batch item `n`, output rows `y0..y1`.
 #[derive(Debug, Clone, Copy)]
-struct Tile {
-    n: usize,
-    y0: usize,
-    y1: usize,
+pub(super) struct Tile {
+    pub(super) n: usize,
+    pub(super) y0: usize,
+    pub(super) y1: usize,
 }
 
 /// Tiles of whole output rows, about `target_px` pixels each and at least [`MIN_TILES`] per
 /// image where it has the rows, over every batch item. The tiling depends on the geometry only,
 /// never on the thread count, so every sum is taken in the same order on any machine (training
 /// is bit-for-bit reproducible).
-fn tiles(g: &Conv2dGeometry, target_px: usize) -> Vec<Tile> {
+pub(super) fn tiles(g: &Conv2dGeometry, target_px: usize) -> Vec<Tile> {
     let (h_out, w_out) = g.out_hw();
     let rows = (target_px / w_out.max(1))
         .min(h_out.div_ceil(MIN_TILES))
@@ -235,7 +235,9 @@ fn with_cols<R>(
 }
 
 /// The convolution `out = conv(x, weight) + bias`: by Winograd F(2x2, 3x3) where it applies
-/// ([`super::winograd::applies`], unless `AWMVS_WINOGRAD=0`), by [`forward_direct`] otherwise.
+/// ([`super::winograd::applies`], unless `AWMVS_WINOGRAD=0`), by the narrow kernel for few
+/// output channels ([`super::narrow::applies`], unless `AWMVS_NARROW=0`), by
+/// [`forward_direct`] otherwise.
 ///
 /// # Shapes
 /// `x [N, C_in, H, W]`, `weight [C_out, C_in, kh, kw]`, `bias [C_out]` → `[N, C_out, H_out, W_out]`
@@ -245,6 +247,9 @@ fn with_cols<R>(
 pub fn forward(g: &Conv2dGeometry, x: &[f32], weight: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
     if winograd::enabled() && winograd::applies(g) {
         return winograd::forward(g, x, weight, bias);
+    }
+    if narrow::enabled() && narrow::applies(g) {
+        return narrow::forward(g, x, weight, bias);
     }
     forward_direct(g, x, weight, bias)
 }
@@ -332,13 +337,53 @@ pub fn input_grad_direct(g: &Conv2dGeometry, weight: &[f32], dy: &[f32]) -> Vec<
     forward_direct(&g.transposed(), dy, &flipped_weights(g, weight), None)
 }
 
-/// Whether Winograd runs the forward pass and the input gradient of `g`.
-pub fn winograd_passes(g: &Conv2dGeometry) -> (bool, bool) {
-    let on = winograd::enabled() && g.supported();
-    (
-        on && winograd::applies(g),
-        on && winograd::applies(&g.transposed()),
-    )
+/// Which kernel runs a pass (`awmvs bench kernels` reports it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum ConvKernel {
+    /// The im2col GEMM ([`forward_direct`], [`weight_grad_direct`]).
+    Im2col,
+    /// Winograd F(2x2, 3x3) ([`super::winograd`]).
+    Winograd,
+    /// The direct kernel for few output channels ([`super::narrow`]).
+    Narrow,
+}
+
+impl ConvKernel {
+    pub fn name(self) -> &'static str {
+        match self {
+            ConvKernel::Im2col => "im2col",
+            ConvKernel::Winograd => "winograd",
+            ConvKernel::Narrow => "narrow",
+        }
+    }
+}
+
+/// The kernel of a forward pass of `g` (so of the input gradient, for `g.transposed()`).
+fn forward_kernel(g: &Conv2dGeometry) -> ConvKernel {
+    if winograd::enabled() && winograd::applies(g) {
+        ConvKernel::Winograd
+    } else if narrow::enabled() && narrow::applies(g) {
+        ConvKernel::Narrow
+    } else {
+        ConvKernel::Im2col
+    }
+}
+
+/// The kernels that run the forward pass, the input gradient and the weight gradient of `g`.
+pub fn pass_kernels(g: &Conv2dGeometry) -> [ConvKernel; 3] {
+    if !g.supported() {
+        return [ConvKernel::Im2col; 3];
+    }
+    let weight_grad = if narrow::enabled() && narrow::applies_weight_grad(g) {
+        ConvKernel::Narrow
+    } else {
+        ConvKernel::Im2col
+    };
+    [
+        forward_kernel(g),
+        forward_kernel(&g.transposed()),
+        weight_grad,
+    ]
 }
 
 /// The weights of the input gradient's convolution: transposed and flipped,
@@ -362,18 +407,32 @@ fn flipped_weights(g: &Conv2dGeometry, weight: &[f32]) -> Vec<f32> {
     w_t
 }
 
-/// The gradient with respect to the weights.
+/// The gradient with respect to the weights: by the narrow kernel for few output channels
+/// ([`super::narrow::applies_weight_grad`], unless `AWMVS_NARROW=0`), by
+/// [`weight_grad_direct`] otherwise.
 ///
 /// # Shapes
 /// `x [N, C_in, H, W]`, `dy [N, C_out, H_out, W_out]` → `[C_out, C_in, kh, kw]`
 pub fn weight_grad(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
+    if narrow::enabled() && narrow::applies_weight_grad(g) {
+        return narrow::weight_grad(g, x, dy);
+    }
+    weight_grad_direct(g, x, dy)
+}
+
+/// The gradient with respect to the weights as im2col GEMMs (any supported geometry).
+///
+/// # Shapes
+/// `x [N, C_in, H, W]`, `dy [N, C_out, H_out, W_out]` → `[C_out, C_in, kh, kw]`
+pub fn weight_grad_direct(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
     assert!(g.supported(), "conv2d kernel: unsupported geometry {g:?}");
     let (h_out, w_out) = g.out_hw();
     let hw_out = h_out * w_out;
     let k = g.k();
     assert_eq!(x.len(), g.batch * g.c_in * g.height * g.width, "conv2d: x");
     assert_eq!(dy.len(), g.batch * g.c_out * hw_out, "conv2d: dy");
-    let partial = |mut acc: Vec<f32>, t: Tile| {
+    ordered_tile_sum(&tiles(g, TILE_PX_WGRAD), g.c_out * k, |t| {
+        let mut acc = vec![0.0f32; g.c_out * k];
         let pt = (t.y1 - t.y0) * w_out;
         with_cols(g, x, t, |lhs, lhs_cs, lhs_rs| {
             // SAFETY: dst(kk, co) = acc[co·K + kk] inside `acc` (owned by this job);
@@ -404,17 +463,20 @@ pub fn weight_grad(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
             }
         });
         acc
-    };
-    // Partial products per tile, added in tile order, a group of tiles at a time: the same
-    // sums in the same order whatever the thread count (rayon's fold/reduce would group them
-    // by work stealing).
-    let all = tiles(g, TILE_PX_WGRAD);
-    let mut total = vec![0.0f32; g.c_out * k];
+    })
+}
+
+/// `Σ_t partial(t)` over `all` (each `len` floats): computed in parallel a group of tiles at
+/// a time and added in tile order, so the same sums in the same order whatever the thread
+/// count (rayon's fold/reduce would group them by work stealing).
+pub(super) fn ordered_tile_sum(
+    all: &[Tile],
+    len: usize,
+    partial: impl Fn(Tile) -> Vec<f32> + Sync,
+) -> Vec<f32> {
+    let mut total = vec![0.0f32; len];
     for group in all.chunks(WGRAD_GROUP) {
-        let partials: Vec<Vec<f32>> = group
-            .par_iter()
-            .map(|&t| partial(vec![0.0f32; g.c_out * k], t))
-            .collect();
+        let partials: Vec<Vec<f32>> = group.par_iter().map(|&t| partial(t)).collect();
         for p in partials {
             total.iter_mut().zip(&p).for_each(|(a, b)| *a += b);
         }
@@ -435,13 +497,27 @@ pub fn bias_grad(g: &Conv2dGeometry, dy: &[f32]) -> Vec<f32> {
         .map(|co| {
             (0..g.batch)
                 .map(|n| {
-                    let plane = &dy[(n * g.c_out + co) * hw_out..(n * g.c_out + co + 1) * hw_out];
-                    // Pairwise-ish: sum in f64 per plane for an order-independent result.
-                    plane.iter().map(|&v| v as f64).sum::<f64>()
+                    plane_sum(&dy[(n * g.c_out + co) * hw_out..(n * g.c_out + co + 1) * hw_out])
                 })
                 .sum::<f64>() as f32
         })
         .collect()
+}
+
+simd_fn! {
+    /// `Σ plane` in f64 (so that the order hardly matters), as eight interleaved partial sums
+    /// added at the end: a fixed order, vectorised.
+    fn plane_sum(plane: &[f32]) -> f64 {
+        let mut acc = [0.0f64; 8];
+        let chunks = plane.chunks_exact(8);
+        let rest = chunks.remainder();
+        for c in chunks {
+            for (a, &v) in acc.iter_mut().zip(c) {
+                *a += v as f64;
+            }
+        }
+        acc.iter().sum::<f64>() + rest.iter().map(|&v| v as f64).sum::<f64>()
+    }
 }
 
 #[cfg(test)]
@@ -576,15 +652,25 @@ mod tests {
             let w = values(c_out * g.k(), 100 + i as u32);
             let b = values(c_out, 200 + i as u32);
             let out = forward(&g, &x, &w, Some(&b));
-            close(
-                &out,
-                &reference(&g, &x, &w, &b),
-                &format!("case {i} forward"),
-            );
+            let want = reference(&g, &x, &w, &b);
+            close(&out, &want, &format!("case {i} forward"));
+            // The im2col kernels too, where the dispatch chose another (narrow, Winograd).
+            let direct = forward_direct(&g, &x, &w, Some(&b));
+            close(&direct, &want, &format!("case {i} forward, im2col"));
             let dy = values(out.len(), 300 + i as u32);
             let (dx_ref, dw_ref) = reference_grads(&g, &x, &w, &dy);
             close(&input_grad(&g, &w, &dy), &dx_ref, &format!("case {i} dx"));
+            close(
+                &input_grad_direct(&g, &w, &dy),
+                &dx_ref,
+                &format!("case {i} dx, im2col"),
+            );
             close(&weight_grad(&g, &x, &dy), &dw_ref, &format!("case {i} dW"));
+            close(
+                &weight_grad_direct(&g, &x, &dy),
+                &dw_ref,
+                &format!("case {i} dW, im2col"),
+            );
             let (ho, wo) = g.out_hw();
             let db: Vec<f32> = (0..c_out)
                 .map(|co| {

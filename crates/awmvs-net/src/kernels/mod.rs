@@ -55,6 +55,7 @@ mod extension;
 pub mod grid_sample;
 pub mod group_norm;
 pub mod lstm_gates;
+pub mod narrow;
 pub mod winograd;
 
 use burn::backend::Dispatch;

@@ -23,6 +23,9 @@ pub struct KernelsArgs {
     /// Keep calling each pass for at least this long (the fastest call counts).
     #[arg(long, default_value_t = 0.3, value_name = "S")]
     pub seconds: f64,
+    /// Only the layers whose name contains this text (e.g. `logit`, `gate`, `DRENet`).
+    #[arg(long, value_name = "TEXT")]
+    pub layers: Option<String>,
     /// Also write the measurements as JSON.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -42,12 +45,19 @@ pub fn run(a: KernelsArgs) -> Result<()> {
     if a.views == 0 {
         bail!("--views: expected at least 1");
     }
-    let cases = network_conv_cases(a.height, a.width, a.views);
+    let mut cases = network_conv_cases(a.height, a.width, a.views);
+    if let Some(text) = &a.layers {
+        cases.retain(|c| c.name.contains(text.as_str()));
+        if cases.is_empty() {
+            bail!("--layers {text:?}: no layer of the network matches");
+        }
+    }
     let mut results = Vec::new();
     println!(
-        "{:<24} {:<12} {:>7} {:>9} {:>9} {:>8} {:>8} {:>7} {:>7} {:>10}",
+        "{:<24} {:<12} {:<9} {:>7} {:>9} {:>9} {:>8} {:>8} {:>7} {:>7} {:>10}",
         "layer",
         "pass",
+        "kernel",
         "threads",
         "ours ms",
         "burn ms",
@@ -55,7 +65,7 @@ pub fn run(a: KernelsArgs) -> Result<()> {
         "burn GF",
         "ours %",
         "speedup",
-        "vs direct"
+        "vs im2col"
     );
     for &threads in &a.threads {
         let pool = rayon::ThreadPoolBuilder::new()
@@ -70,9 +80,10 @@ pub fn run(a: KernelsArgs) -> Result<()> {
                         .direct_seconds
                         .map_or("-".to_string(), |d| format!("{:.2}x", d / t.ours_seconds));
                     println!(
-                        "{:<24} {:<12} {:>7} {:>9.2} {:>9.2} {:>8.1} {:>8.1} {:>6.0}% {:>6.2}x {:>10}",
+                        "{:<24} {:<12} {:<9} {:>7} {:>9.2} {:>9.2} {:>8.1} {:>8.1} {:>6.0}% {:>6.2}x {:>10}",
                         t.case.name,
                         t.pass.name(),
+                        t.kernel.name(),
                         threads,
                         1e3 * t.ours_seconds,
                         1e3 * t.burn_seconds,
