@@ -36,7 +36,7 @@ pub const MAX_C_OUT_WEIGHT_GRAD: usize = 4;
 /// f32 lanes of one accumulator (one AVX2 register).
 const LANES: usize = 8;
 /// Output pixels per tile (rounded to whole rows), forward and weight gradient.
-const TILE_PX: usize = 1024;
+const TILE_PX: usize = 4096;
 
 /// The environment variable that switches this kernel off: `AWMVS_NARROW=0` runs narrow layers
 /// on the im2col GEMM (for before/after comparisons with one binary).
@@ -92,7 +92,11 @@ impl Vector for Lanes {
     }
     #[inline(always)]
     fn mul_add(a: Self, b: Self, c: Self) -> Self {
-        Lanes(std::array::from_fn(|l| a.0[l] * b.0[l] + c.0[l]))
+        let mut out = c.0;
+        for l in 0..LANES {
+            out[l] += a.0[l] * b.0[l];
+        }
+        Lanes(out)
     }
     #[inline(always)]
     fn store(self, s: &mut [f32]) {
@@ -225,12 +229,12 @@ fn pad_rows<V: Vector>(
             let dst = &mut buf[(ci * rows + r) * wp..(ci * rows + r + 1) * wp];
             let iy = (y0 + r).wrapping_sub(g.padding[0]);
             if iy >= h {
-                dst.fill(0.0);
+                zero_row::<V>(dst);
                 continue;
             }
-            dst[..pw].fill(0.0);
+            // Zeros over the whole row first (a few vector stores), then the input row.
+            zero_row::<V>(dst);
             copy_row::<V>(&plane[iy * w..(iy + 1) * w], &mut dst[pw..pw + w]);
-            dst[pw + w..].fill(0.0);
         }
     }
 }
@@ -240,15 +244,41 @@ fn pad_rows<V: Vector>(
 #[inline(always)]
 fn copy_row<V: Vector>(src: &[f32], dst: &mut [f32]) {
     let n = src.len().min(dst.len());
+    if n < LANES {
+        dst[..n].copy_from_slice(&src[..n]);
+        return;
+    }
+    // Whole vectors, the last one ending at `n` (overlapping the one before it).
     let mut i = 0;
-    while i + LANES <= n {
-        // SAFETY: `i + 8 ≤ n ≤ src.len()`.
-        let v = unsafe { V::load_ptr(src.as_ptr().add(i)) };
-        v.store(&mut dst[i..]);
+    loop {
+        let at = i.min(n - LANES);
+        // SAFETY: `at + 8 ≤ n ≤ src.len()`.
+        let v = unsafe { V::load_ptr(src.as_ptr().add(at)) };
+        v.store(&mut dst[at..]);
+        if at == n - LANES {
+            break;
+        }
         i += LANES;
     }
-    for j in i..n {
-        dst[j] = src[j];
+}
+
+/// `dst.fill(0.0)` in vector registers, inlined (see [`copy_row`]).
+#[inline(always)]
+fn zero_row<V: Vector>(dst: &mut [f32]) {
+    let n = dst.len();
+    if n < LANES {
+        dst.fill(0.0);
+        return;
+    }
+    // Whole vectors, the last one ending at `n` (as in `copy_row`).
+    let mut i = 0;
+    loop {
+        let at = i.min(n - LANES);
+        V::splat(0.0).store(&mut dst[at..]);
+        if at == n - LANES {
+            break;
+        }
+        i += LANES;
     }
 }
 
@@ -468,16 +498,22 @@ fn forward_strip<V: Vector, const C: usize, const S: usize, const KW: usize>(
         x0 + (kw - 1) * dw + S * LANES <= src.wp,
         "narrow conv: strip"
     );
-    let mut acc: [[V; S]; C] = std::array::from_fn(|c| [V::splat(bias[c]); S]);
+    // Plain loops rather than `array::from_fn` in this function and the weight gradient's: the
+    // compiler left `from_fn` calls out of line in the hot loops.
+    let mut acc = [[V::splat(0.0); S]; C];
+    for c in 0..C {
+        acc[c] = [V::splat(bias[c]); S];
+    }
     for ci in 0..g.c_in {
         for ky in 0..kh {
             let row = src.row(ci, r0 + ky * dh).as_ptr();
             let taps = &wt[(ci * kh + ky) * kw * C..][..kw * C];
             for kx in 0..kw {
                 // SAFETY: inside the row of `src.wp` floats (the assert above).
-                let xv: [V; S] = std::array::from_fn(|s| unsafe {
-                    V::load_ptr(row.add(x0 + kx * dw + s * LANES))
-                });
+                let mut xv = [V::splat(0.0); S];
+                for (s, v) in xv.iter_mut().enumerate() {
+                    *v = unsafe { V::load_ptr(row.add(x0 + kx * dw + s * LANES)) };
+                }
                 for c in 0..C {
                     let w = V::splat(taps[kx * C + c]);
                     for s in 0..S {
@@ -576,7 +612,7 @@ fn weight_grad_strips<V: Vector, const C: usize, const KW: usize, const S: usize
             let from = ((t.n * C + c) * h_out + t.y0 + r) * w_out;
             let to = &mut scratch.dy[(c * rows_out + r) * wq..(c * rows_out + r + 1) * wq];
             copy_row::<V>(&dy[from..from + w_out], &mut to[..w_out]);
-            to[w_out..].fill(0.0);
+            zero_row::<V>(&mut to[w_out..]);
         }
     }
     let src = Rows {
@@ -615,15 +651,20 @@ fn weight_grad_rows<V: Vector, const C: usize, const KW: usize, const S: usize>(
             let mut acc = [[[V::splat(0.0); S]; C]; KW];
             for r in 0..d.rows {
                 let row = src.row(ci, r + ky * dh).as_ptr();
-                let dys: [*const f32; C] = std::array::from_fn(|c| d.row(c, r).as_ptr());
+                let mut dys = [std::ptr::null::<f32>(); C];
+                for (c, p) in dys.iter_mut().enumerate() {
+                    *p = d.row(c, r).as_ptr();
+                }
                 let mut x0 = 0;
                 while x0 < d.wp {
                     for s in 0..S {
                         let i = x0 + s * LANES;
                         // SAFETY: `i + 8 ≤ d.wp` and `i + (KW − 1)·d_w + 8 ≤ src.wp` (the
                         // assert above): inside the rows.
-                        let xv: [V; KW] =
-                            std::array::from_fn(|kx| unsafe { V::load_ptr(row.add(i + kx * dw)) });
+                        let mut xv = [V::splat(0.0); KW];
+                        for (kx, v) in xv.iter_mut().enumerate() {
+                            *v = unsafe { V::load_ptr(row.add(i + kx * dw)) };
+                        }
                         for c in 0..C {
                             // SAFETY: as above.
                             let dv = unsafe { V::load_ptr(dys[c].add(i)) };
