@@ -23,6 +23,11 @@
 //! `x [N, C_in, H, W]`, `weight [C_out, C_in, kh, kw]`, `bias [C_out]`,
 //! `out / dy [N, C_out, H_out, W_out]` (as [`super::conv2d`]).
 
+// The hot loops index their fixed-size accumulator arrays with constant-range loops on purpose:
+// fully unrolled, they stay in registers (iterators the compiler did not inline kept them in
+// memory, see `weight_grad_rows`).
+#![allow(clippy::needless_range_loop)]
+
 use super::conv2d::{Conv2dGeometry, SharedMut, Tile, ordered_tile_sum, tiles};
 use rayon::prelude::*;
 use std::cell::RefCell;
@@ -71,6 +76,7 @@ trait Vector: Copy {
     unsafe fn load_ptr(p: *const f32) -> Self;
     /// `a·b + c` (one rounding where fused).
     fn mul_add(a: Self, b: Self, c: Self) -> Self;
+    fn add(a: Self, b: Self) -> Self;
     /// Into the first eight values of `s`.
     fn store(self, s: &mut [f32]);
     fn to_array(self) -> [f32; LANES];
@@ -95,6 +101,14 @@ impl Vector for Lanes {
         let mut out = c.0;
         for l in 0..LANES {
             out[l] += a.0[l] * b.0[l];
+        }
+        Lanes(out)
+    }
+    #[inline(always)]
+    fn add(a: Self, b: Self) -> Self {
+        let mut out = a.0;
+        for l in 0..LANES {
+            out[l] += b.0[l];
         }
         Lanes(out)
     }
@@ -131,6 +145,11 @@ impl Vector for Avx {
     fn mul_add(a: Self, b: Self, c: Self) -> Self {
         // SAFETY: FMA is present (see the type's comment).
         Avx(unsafe { std::arch::x86_64::_mm256_fmadd_ps(a.0, b.0, c.0) })
+    }
+    #[inline(always)]
+    fn add(a: Self, b: Self) -> Self {
+        // SAFETY: AVX is present (see the type's comment).
+        Avx(unsafe { std::arch::x86_64::_mm256_add_ps(a.0, b.0) })
     }
     #[inline(always)]
     fn store(self, s: &mut [f32]) {
@@ -232,8 +251,10 @@ fn pad_rows<V: Vector>(
                 zero_row::<V>(dst);
                 continue;
             }
-            // Zeros over the whole row first (a few vector stores), then the input row.
-            zero_row::<V>(dst);
+            // Zeros on both sides first (whole vectors, which may reach into the row's span),
+            // then the input row over them.
+            zero_span::<V>(dst, 0, pw);
+            zero_span::<V>(dst, pw + w, wp);
             copy_row::<V>(&plane[iy * w..(iy + 1) * w], &mut dst[pw..pw + w]);
         }
     }
@@ -279,6 +300,24 @@ fn zero_row<V: Vector>(dst: &mut [f32]) {
             break;
         }
         i += LANES;
+    }
+}
+
+/// Zeros `dst[lo..hi]`, in whole vectors that may also cover some of `dst[hi − 8..lo]` or
+/// `dst[lo..lo + 8]` (never outside `dst`): for the padding around a row written afterwards.
+#[inline(always)]
+fn zero_span<V: Vector>(dst: &mut [f32], lo: usize, hi: usize) {
+    if lo >= hi {
+        return;
+    }
+    if hi - lo >= LANES {
+        zero_row::<V>(&mut dst[lo..hi]);
+    } else if hi >= LANES {
+        V::splat(0.0).store(&mut dst[hi - LANES..]);
+    } else if dst.len() >= LANES {
+        V::splat(0.0).store(dst);
+    } else {
+        dst[lo..hi].fill(0.0);
     }
 }
 
@@ -491,8 +530,7 @@ fn forward_strip<V: Vector, const C: usize, const S: usize, const KW: usize>(
 ) -> [[V; S]; C] {
     // `KW` is the kernel width where it is known at compile time (3), 0 where it is not.
     let kw = if KW > 0 { KW } else { g.kw };
-    let kh = g.kh;
-    let [dh, dw] = g.dilation;
+    let dw = g.dilation[1];
     // Every load below reads 8 floats at `x0 + kx·d_w + 8s` of a row (kx < kw, s < S).
     assert!(
         x0 + (kw - 1) * dw + S * LANES <= src.wp,
@@ -504,26 +542,64 @@ fn forward_strip<V: Vector, const C: usize, const S: usize, const KW: usize>(
     for c in 0..C {
         acc[c] = [V::splat(bias[c]); S];
     }
-    for ci in 0..g.c_in {
-        for ky in 0..kh {
-            let row = src.row(ci, r0 + ky * dh).as_ptr();
-            let taps = &wt[(ci * kh + ky) * kw * C..][..kw * C];
-            for kx in 0..kw {
-                // SAFETY: inside the row of `src.wp` floats (the assert above).
-                let mut xv = [V::splat(0.0); S];
-                for (s, v) in xv.iter_mut().enumerate() {
-                    *v = unsafe { V::load_ptr(row.add(x0 + kx * dw + s * LANES)) };
-                }
-                for c in 0..C {
-                    let w = V::splat(taps[kx * C + c]);
-                    for s in 0..S {
-                        acc[c][s] = V::mul_add(w, xv[s], acc[c][s]);
-                    }
-                }
+    // An FMA waits ~4–5 cycles for its accumulator and two issue per cycle: fewer than 8
+    // independent accumulators leave the units idle. Then odd input channels go to a second
+    // set, added at the end (a compile-time choice per `C`, `S`).
+    let split = C * S < 8;
+    let mut odd = [[V::splat(0.0); S]; C];
+    let mut ci = 0;
+    while ci < g.c_in {
+        forward_taps::<V, C, S>(g, src, wt, kw, r0, x0, ci, &mut acc);
+        if split && ci + 1 < g.c_in {
+            forward_taps::<V, C, S>(g, src, wt, kw, r0, x0, ci + 1, &mut odd);
+            ci += 2;
+        } else {
+            ci += 1;
+        }
+    }
+    if split {
+        for c in 0..C {
+            for s in 0..S {
+                acc[c][s] = V::add(acc[c][s], odd[c][s]);
             }
         }
     }
     acc
+}
+
+/// `acc[c][s] += Σ_{ky, kx} w[c, ci, ky, kx] · rows[ci, r0 + ky·d_h][x0 + 8s + kx·d_w ..][..8]`
+/// (the taps of one input channel; bounds checked by the caller).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn forward_taps<V: Vector, const C: usize, const S: usize>(
+    g: &Conv2dGeometry,
+    src: &Rows<'_>,
+    wt: &[f32],
+    kw: usize,
+    r0: usize,
+    x0: usize,
+    ci: usize,
+    acc: &mut [[V; S]; C],
+) {
+    let kh = g.kh;
+    let [dh, dw] = g.dilation;
+    for ky in 0..kh {
+        let row = src.row(ci, r0 + ky * dh).as_ptr();
+        let taps = &wt[(ci * kh + ky) * kw * C..][..kw * C];
+        for kx in 0..kw {
+            // SAFETY: inside the row of `src.wp` floats (`forward_strip`'s assert).
+            let mut xv = [V::splat(0.0); S];
+            for (s, v) in xv.iter_mut().enumerate() {
+                *v = unsafe { V::load_ptr(row.add(x0 + kx * dw + s * LANES)) };
+            }
+            for c in 0..C {
+                let w = V::splat(taps[kx * C + c]);
+                for s in 0..S {
+                    acc[c][s] = V::mul_add(w, xv[s], acc[c][s]);
+                }
+            }
+        }
+    }
 }
 
 /// The gradient with respect to the weights, for at most [`MAX_C_OUT_WEIGHT_GRAD`] output
@@ -580,7 +656,7 @@ fn weight_grad_tile_body<V: Vector>(
     partial: &mut [f32],
 ) {
     match g.c_out {
-        1 => weight_grad_strips::<V, 1, 3, 2>(g, x, dy, t, scratch, partial),
+        1 => weight_grad_strips::<V, 1, 3, 4>(g, x, dy, t, scratch, partial),
         2 => weight_grad_strips::<V, 2, 3, 2>(g, x, dy, t, scratch, partial),
         3 => weight_grad_strips::<V, 3, 3, 1>(g, x, dy, t, scratch, partial),
         _ => weight_grad_strips::<V, 4, 3, 1>(g, x, dy, t, scratch, partial),
@@ -643,7 +719,7 @@ fn weight_grad_rows<V: Vector, const C: usize, const KW: usize, const S: usize>(
     let [dh, dw] = g.dilation;
     let kh = g.kh;
     assert!(
-        d.wp % (S * LANES) == 0 && d.wp + (KW - 1) * dw <= src.wp,
+        d.wp.is_multiple_of(S * LANES) && d.wp + (KW - 1) * dw <= src.wp,
         "narrow conv: rows"
     );
     for ci in 0..g.c_in {
