@@ -59,10 +59,10 @@ pub fn applies(g: &Conv2dGeometry) -> bool {
 }
 
 /// Whether [`weight_grad`] handles the geometry: supported, at most
-/// [`MAX_C_OUT_WEIGHT_GRAD`] outputs, a kernel 3 wide. (For 1x1 layers the im2col GEMM reads
-/// the input in place and is as fast: both are bound by memory there.)
+/// [`MAX_C_OUT_WEIGHT_GRAD`] outputs or inputs, a kernel 3 wide. (For 1x1 layers the im2col
+/// GEMM reads the input in place and is as fast: both are bound by memory there.)
 pub fn applies_weight_grad(g: &Conv2dGeometry) -> bool {
-    g.supported() && g.c_out <= MAX_C_OUT_WEIGHT_GRAD && g.kw == 3
+    g.supported() && g.c_out.min(g.c_in) <= MAX_C_OUT_WEIGHT_GRAD && g.kw == 3
 }
 
 /// Eight f32 lanes: an AVX2 register where the CPU has AVX2 + FMA, an array otherwise. Written
@@ -644,8 +644,9 @@ dispatch_vector! {
     )
 }
 
-/// One tile of the weight gradient, by output channels: strips of `8·S` pixels with `3·C·S`
-/// accumulators, at most 12 of the 16 registers.
+/// One tile of the weight gradient, by output channels (or, for layers with many outputs and
+/// few inputs, by input channels): strips of `8·S` pixels with `3·C·S` accumulators, at most 12
+/// of the 16 registers.
 #[inline(always)]
 fn weight_grad_tile_body<V: Vector>(
     g: &Conv2dGeometry,
@@ -655,18 +656,28 @@ fn weight_grad_tile_body<V: Vector>(
     scratch: &mut Scratch,
     partial: &mut [f32],
 ) {
-    match g.c_out {
-        1 => weight_grad_strips::<V, 1, 3, 4>(g, x, dy, t, scratch, partial),
-        2 => weight_grad_strips::<V, 2, 3, 2>(g, x, dy, t, scratch, partial),
-        3 => weight_grad_strips::<V, 3, 3, 1>(g, x, dy, t, scratch, partial),
-        _ => weight_grad_strips::<V, 4, 3, 1>(g, x, dy, t, scratch, partial),
+    match (g.c_out, g.c_in) {
+        (1, _) => weight_grad_strips::<V, 1, 3, 4, false>(g, x, dy, t, scratch, partial),
+        (2, _) => weight_grad_strips::<V, 2, 3, 2, false>(g, x, dy, t, scratch, partial),
+        (3, _) => weight_grad_strips::<V, 3, 3, 1, false>(g, x, dy, t, scratch, partial),
+        (4, _) => weight_grad_strips::<V, 4, 3, 1, false>(g, x, dy, t, scratch, partial),
+        (_, 1) => weight_grad_strips::<V, 1, 3, 4, true>(g, x, dy, t, scratch, partial),
+        (_, 2) => weight_grad_strips::<V, 2, 3, 2, true>(g, x, dy, t, scratch, partial),
+        (_, 3) => weight_grad_strips::<V, 3, 3, 1, true>(g, x, dy, t, scratch, partial),
+        _ => weight_grad_strips::<V, 4, 3, 1, true>(g, x, dy, t, scratch, partial),
     }
 }
 
 /// Pads the tile's input rows and its `dy` rows (zero past the row's end, so that whole strips
 /// run to the padded end), then accumulates into `partial`.
 #[inline(always)]
-fn weight_grad_strips<V: Vector, const C: usize, const KW: usize, const S: usize>(
+fn weight_grad_strips<
+    V: Vector,
+    const C: usize,
+    const KW: usize,
+    const S: usize,
+    const BY_INPUT: bool,
+>(
     g: &Conv2dGeometry,
     x: &[f32],
     dy: &[f32],
@@ -680,12 +691,12 @@ fn weight_grad_strips<V: Vector, const C: usize, const KW: usize, const S: usize
     let rows = rows_out + g.dilation[0] * (g.kh - 1);
     let wp = wq + g.dilation[1] * (KW - 1);
     grow(&mut scratch.x, g.c_in * rows * wp);
-    grow(&mut scratch.dy, C * rows_out * wq);
+    grow(&mut scratch.dy, g.c_out * rows_out * wq);
     let x_n = &x[t.n * g.c_in * g.height * g.width..(t.n + 1) * g.c_in * g.height * g.width];
     pad_rows::<V>(g, x_n, t.y0, rows, wp, &mut scratch.x);
-    for c in 0..C {
+    for c in 0..g.c_out {
         for r in 0..rows_out {
-            let from = ((t.n * C + c) * h_out + t.y0 + r) * w_out;
+            let from = ((t.n * g.c_out + c) * h_out + t.y0 + r) * w_out;
             let to = &mut scratch.dy[(c * rows_out + r) * wq..(c * rows_out + r + 1) * wq];
             copy_row::<V>(&dy[from..from + w_out], &mut to[..w_out]);
             zero_row::<V>(&mut to[w_out..]);
@@ -701,7 +712,11 @@ fn weight_grad_strips<V: Vector, const C: usize, const KW: usize, const S: usize
         rows: rows_out,
         wp: wq,
     };
-    weight_grad_rows::<V, C, KW, S>(g, &src, &d, partial);
+    if BY_INPUT {
+        weight_grad_rows_by_input::<V, C, KW, S>(g, &src, &d, partial);
+    } else {
+        weight_grad_rows::<V, C, KW, S>(g, &src, &d, partial);
+    }
 }
 
 /// `partial[c, ci, ky, kx] += Σ_{r, x} dy[c, r, x] · rows[ci, r + ky·d_h][x + kx·d_w]` over the
@@ -770,6 +785,67 @@ fn weight_grad_rows<V: Vector, const C: usize, const KW: usize, const S: usize>(
     }
 }
 
+/// [`weight_grad_rows`] with the roles turned: `C` counts the input channels (few), the loop
+/// runs over the output channels, and one `dy` load feeds `3·C·S` multiply-adds with the
+/// shifted inputs: `partial[co, ci, ky, kx] += Σ_{r, x} dy[co, r, x] · rows[ci, r + ky·d_h][x + kx·d_w]`.
+///
+/// # Shapes
+/// `src [C, rows, wp]`, `d [C_out, rows_out, wq]` → `partial [C_out, C, kh, KW]`
+#[inline(always)]
+fn weight_grad_rows_by_input<V: Vector, const C: usize, const KW: usize, const S: usize>(
+    g: &Conv2dGeometry,
+    src: &Rows<'_>,
+    d: &Rows<'_>,
+    partial: &mut [f32],
+) {
+    let [dh, dw] = g.dilation;
+    let kh = g.kh;
+    assert!(
+        g.c_in == C && d.wp.is_multiple_of(S * LANES) && d.wp + (KW - 1) * dw <= src.wp,
+        "narrow conv: rows"
+    );
+    for co in 0..g.c_out {
+        for ky in 0..kh {
+            let mut acc = [[[V::splat(0.0); S]; C]; KW];
+            for r in 0..d.rows {
+                let dyr = d.row(co, r).as_ptr();
+                let mut xr = [std::ptr::null::<f32>(); C];
+                for (ci, p) in xr.iter_mut().enumerate() {
+                    *p = src.row(ci, r + ky * dh).as_ptr();
+                }
+                let mut x0 = 0;
+                while x0 < d.wp {
+                    for s in 0..S {
+                        let i = x0 + s * LANES;
+                        // SAFETY: `i + 8 ≤ d.wp` and `i + (KW − 1)·d_w + 8 ≤ src.wp` (the
+                        // assert above): inside the rows.
+                        let dv = unsafe { V::load_ptr(dyr.add(i)) };
+                        for ci in 0..C {
+                            for kx in 0..KW {
+                                // SAFETY: as above.
+                                let xv = unsafe { V::load_ptr(xr[ci].add(i + kx * dw)) };
+                                acc[kx][ci][s] = V::mul_add(dv, xv, acc[kx][ci][s]);
+                            }
+                        }
+                    }
+                    x0 += S * LANES;
+                }
+            }
+            for kx in 0..KW {
+                for ci in 0..C {
+                    let mut sum = 0.0f32;
+                    for s in 0..S {
+                        for v in acc[kx][ci][s].to_array() {
+                            sum += v;
+                        }
+                    }
+                    partial[((co * C + ci) * kh + ky) * KW + kx] += sum;
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::conv2d;
@@ -832,6 +908,35 @@ mod tests {
                         &format!("weight grad {what}"),
                     );
                 }
+            }
+        }
+    }
+
+    /// The weight gradient by input channels (many outputs, 1–4 inputs, as DRENet's 3→16).
+    #[test]
+    fn weight_grad_by_input_matches_the_gemm_kernel() {
+        for c_in in 1..=MAX_C_OUT_WEIGHT_GRAD {
+            for (d, p, width, height, batch) in [(1, 1, 37, 21, 2), (2, 1, 9, 30, 1)] {
+                let g = Conv2dGeometry {
+                    batch,
+                    c_in,
+                    c_out: 16,
+                    height,
+                    width,
+                    kh: 3,
+                    kw: 3,
+                    dilation: [d, d],
+                    padding: [p, p],
+                };
+                assert!(applies_weight_grad(&g), "{g:?}");
+                let x = values(batch * c_in * height * width, c_in as u32);
+                let n_out = batch * 16 * g.h_out().unwrap() * g.w_out().unwrap();
+                let dy = values(n_out, 50 + c_in as u32);
+                close(
+                    &weight_grad(&g, &x, &dy),
+                    &conv2d::weight_grad_direct(&g, &x, &dy),
+                    &format!("weight grad {g:?}"),
+                );
             }
         }
     }
