@@ -486,3 +486,26 @@ fn config_defaults_are_the_papers_and_round_trip() {
             .contains("multiples of 4")
     );
 }
+
+#[test]
+fn the_shipped_training_presets_parse_and_validate() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    for name in [
+        "train_ship.toml",
+        "train_photo.toml",
+        "train_long.toml",
+        "train_synthetic.toml",
+        "train_tiny.toml",
+    ] {
+        let text = std::fs::read_to_string(dir.join(name)).unwrap();
+        let cfg = TrainConfig::from_toml(&text).unwrap_or_else(|e| panic!("{name}: {e}"));
+        cfg.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
+        if name == "train_long.toml" {
+            // Issue 14's long run: >= 9,000 steps, 5 views, >= 64 planes, all checkpoints kept.
+            assert_eq!(cfg.epochs * cfg.steps_per_epoch, 9000);
+            assert_eq!(cfg.sample.views, 5);
+            assert_eq!(cfg.net.num_hypotheses_train, 64);
+            assert!(cfg.keep_checkpoints * cfg.checkpoint_every >= 9000);
+        }
+    }
+}

@@ -589,6 +589,7 @@ train = { optim = { lr = 0.0005 } }
         for (name, runs, views) in [
             ("ablate_smoke.toml", 4, 4),
             ("ablate_small.toml", 15, 5),
+            ("ablate_medium.toml", 15, 5),
             ("ablate_large.toml", 15, 9),
         ] {
             let mut cfg = AblateConfig::load(&dir.join(name)).unwrap();
