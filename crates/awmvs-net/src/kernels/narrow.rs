@@ -11,7 +11,9 @@
 //!   multiply-adds.
 //! - **weight gradient:** per input channel and kernel row, `kw · C_out · S` accumulators (one
 //!   per weight and lane group); per strip, `C_out · S` gradient loads and `kw · S` input loads
-//!   feed `kw · C_out · S` multiply-adds. Lanes are summed at the end in a fixed order.
+//!   feed `kw · C_out · S` multiply-adds. Lanes are summed at the end in a fixed order. Layers
+//!   with many outputs and few inputs (DRENet's 3→16) run it turned around: per output
+//!   channel, one gradient load feeds `kw · C_in · S` multiply-adds with the shifted inputs.
 //!
 //! Each tile of output rows first copies its input rows, zero-padded on every side, so that
 //! the inner loops have no borders. The tiling depends on the geometry only: results are
@@ -32,11 +34,11 @@ use super::conv2d::{Conv2dGeometry, SharedMut, Tile, ordered_tile_sum, tiles};
 use rayon::prelude::*;
 use std::cell::RefCell;
 
-/// Most output channels for which the forward pass runs here (above, the im2col GEMM is
-/// faster; measured with `awmvs bench kernels`).
+/// Most output channels for which the forward pass runs here: the network's narrow layers have
+/// at most 8; wider layers keep the im2col GEMM (not measured here above 8).
 pub const MAX_C_OUT: usize = 8;
-/// Most output channels for which the weight gradient runs here (its accumulators are
-/// `kw · C_out` vectors and must fit the registers).
+/// Most output (or, turned around, input) channels for which the weight gradient runs here:
+/// its accumulators are `3 · C` vectors and must fit the registers.
 pub const MAX_C_OUT_WEIGHT_GRAD: usize = 4;
 /// f32 lanes of one accumulator (one AVX2 register).
 const LANES: usize = 8;
