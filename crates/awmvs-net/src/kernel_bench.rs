@@ -1,7 +1,8 @@
 //! `awmvs bench kernels`: each of the network's conv2d shapes, forward, input gradient and
 //! weight gradient, through our kernels ([`crate::kernels::conv2d`]) and through burn-flex's own
 //! ops (its forward and burn's generic backward defaults), in GFLOP/s and as a fraction of the
-//! GEMM peak measured in the same run ([`crate::gemm_peak`]).
+//! GEMM peak measured in the same run ([`crate::gemm_peak`]), and against the pass's
+//! data-movement floor: the time to read its operands once and write its result once.
 
 use crate::gemm_peak::{GemmShape, measure_gemm};
 use crate::hu_lstm::{CELL_DIMS, H4_CHANNELS};
@@ -11,6 +12,7 @@ use burn::backend::flex::{FlexTensor, Layout};
 use burn::backend::ops::ModuleOps;
 use burn::tensor::ops::ConvOptions;
 use burn::tensor::{Bytes, DType, Shape};
+use rayon::prelude::*;
 use std::time::Instant;
 
 /// One conv layer of the network at the bench's size.
@@ -56,6 +58,18 @@ pub struct ConvTiming {
     /// Our im2col GEMM kernel's time where another of ours ran the pass (Winograd
     /// F(2x2, 3x3), or the narrow kernel for few output channels), `None` elsewhere.
     pub direct_seconds: Option<f64>,
+    /// The pass's data-movement floor ([`data_floor_seconds`]): reading its two operands once
+    /// and writing its result once, on the same thread pool and the same buffer sizes.
+    pub floor_seconds: f64,
+}
+
+impl ConvTiming {
+    /// The pass against the better of its two physical limits: the GEMM peak (compute) and
+    /// the data-movement floor (memory), `max(ours_gflops / peak, floor / ours)` in [0, 1]
+    /// (above 1 where Winograd does fewer multiplies than counted).
+    pub fn of_bound(&self, peak_gflops: f64) -> f64 {
+        (self.ours_gflops / peak_gflops).max(self.floor_seconds / self.ours_seconds)
+    }
 }
 
 /// The network's distinct conv2d shapes for `views` images of `height`x`width` (DRENet on every
@@ -113,6 +127,84 @@ fn pattern(len: usize, salt: usize) -> Vec<f32> {
         .collect()
 }
 
+/// Lanes of the floor's reads: 64 independent sums (eight AVX registers), enough to hide the
+/// add latency, so the reads run at the load ports' or the memory's speed.
+const FLOOR_LANES: usize = 64;
+/// Elements per parallel chunk of the floor pass.
+const FLOOR_CHUNK: usize = 1 << 14;
+
+/// The sum of `c` in [`FLOOR_LANES`] lanes, compiled for AVX2 where the CPU has it (as our
+/// kernels are), so the floor is not slower than the kernels' own loads.
+fn chunk_sum(c: &[f32]) -> f32 {
+    #[inline(always)]
+    fn lanes(c: &[f32]) -> f32 {
+        let mut acc = [0f32; FLOOR_LANES];
+        let mut it = c.chunks_exact(FLOOR_LANES);
+        for v in &mut it {
+            for (a, x) in acc.iter_mut().zip(v) {
+                *a += x;
+            }
+        }
+        acc.iter().sum::<f32>() + it.remainder().iter().sum::<f32>()
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        fn avx2(c: &[f32]) -> f32 {
+            lanes(c)
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked on the line above).
+            return unsafe { avx2(c) };
+        }
+    }
+    lanes(c)
+}
+
+/// `c.fill(v)`, compiled for AVX2 where the CPU has it.
+fn chunk_fill(c: &mut [f32], v: f32) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        fn avx2(c: &mut [f32], v: f32) {
+            c.fill(v)
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked on the line above).
+            return unsafe { avx2(c, v) };
+        }
+    }
+    c.fill(v)
+}
+
+/// Reads `a` and `b` once (summed into [`FLOOR_LANES`] lanes) and fills `out` once, in chunks
+/// on the current rayon pool: the data movement every convolution pass must at least do, at
+/// its sizes.
+fn data_movement(a: &[f32], b: &[f32], out: &mut [f32]) -> f32 {
+    fn sum(x: &[f32]) -> f32 {
+        if x.len() <= FLOOR_CHUNK {
+            return chunk_sum(x);
+        }
+        x.par_chunks(FLOOR_CHUNK).map(chunk_sum).sum()
+    }
+    let v = sum(a) + sum(b);
+    if out.len() <= FLOOR_CHUNK {
+        chunk_fill(out, v);
+    } else {
+        out.par_chunks_mut(FLOOR_CHUNK)
+            .for_each(|c| chunk_fill(c, v));
+    }
+    v
+}
+
+/// The fastest time to read `reads.0` and `reads.1` once and write `write_len` floats once.
+pub fn data_floor_seconds(reads: (&[f32], &[f32]), write_len: usize, min_seconds: f64) -> f64 {
+    let mut out = vec![0f32; write_len];
+    best_of(min_seconds, || {
+        std::hint::black_box(data_movement(reads.0, reads.1, &mut out));
+    })
+}
+
 /// The fastest of repeated calls of `f` (one warm-up, then at least 3 and `min_seconds`).
 fn best_of(min_seconds: f64, mut f: impl FnMut()) -> f64 {
     f();
@@ -164,6 +256,11 @@ pub fn measure_conv(case: &ConvCase, min_seconds: f64) -> Vec<ConvTiming> {
                 std::hint::black_box(r);
             })
         });
+        let floor = match pass {
+            Pass::Forward => data_floor_seconds((&x, &wt), dy.len(), min_seconds),
+            Pass::InputGrad => data_floor_seconds((&dy, &wt), x.len(), min_seconds),
+            Pass::WeightGrad => data_floor_seconds((&x, &dy), wt.len(), min_seconds),
+        };
         let burn = best_of(min_seconds, || {
             let (xt, w, dyt) = (
                 flex(x.clone(), x_shape.clone()),
@@ -189,6 +286,7 @@ pub fn measure_conv(case: &ConvCase, min_seconds: f64) -> Vec<ConvTiming> {
             burn_gflops: flops / burn / 1e9,
             kernel,
             direct_seconds: direct,
+            floor_seconds: floor,
         });
     }
     out
@@ -217,5 +315,17 @@ mod tests {
         let r = measure_conv(&cases[0], 0.0);
         assert_eq!(r.len(), 3);
         assert!(r.iter().all(|t| t.ours_gflops > 0.0 && t.burn_gflops > 0.0));
+        assert!(r.iter().all(|t| t.floor_seconds > 0.0));
+    }
+
+    #[test]
+    fn the_floor_reads_every_operand_and_writes_every_output() {
+        let a: Vec<f32> = (0..40_001).map(|i| (i % 7) as f32).collect();
+        let b = vec![0.5f32; 3 * FLOOR_CHUNK + 5];
+        let mut out = vec![0f32; 2 * FLOOR_CHUNK + 3];
+        let v = data_movement(&a, &b, &mut out);
+        let expected = a.iter().map(|&x| x as f64).sum::<f64>() + 0.5 * b.len() as f64;
+        assert_eq!(v as f64, expected);
+        assert!(out.iter().all(|&o| o == v));
     }
 }

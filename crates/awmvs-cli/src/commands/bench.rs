@@ -68,8 +68,12 @@ enum BenchCommand {
     /// times the forward, the input gradient and the weight gradient through awmvs's own
     /// kernels and through burn-flex (its forward and burn's generic backward), the fastest of
     /// repeated calls, at each --threads count. GFLOP/s = 2·N·C_out·H_out·W_out·C_in·kh·kw /
-    /// time, and "of peak" is against the GEMM peak (a 1024³ product through the same gemm
-    /// crate) measured in the same run at the same thread count. "kernel" says which of ours
+    /// time, and "ours %" is against the GEMM peak (a 1024³ product through the same gemm
+    /// crate) measured in the same run at the same thread count. "floor ms" is the pass's
+    /// data-movement floor: reading its two operands once and writing its result once, at the
+    /// same sizes and threads; no kernel can beat it. "of bound" is the better of the two
+    /// limits, max(GFLOP/s / peak, floor / time): a pass with little arithmetic per byte (a
+    /// 1x1 conv to one channel) is bound by memory, not by the peak. "kernel" says which of ours
     /// ran: the im2col GEMM, Winograd F(2x2, 3x3) (3x3 undilated, >= 32 input and >= 16
     /// output channels) or the narrow direct kernel (<= 8 output channels; weight gradients
     /// <= 4). Where it is not im2col, "vs im2col" is the im2col kernel's time over its own;

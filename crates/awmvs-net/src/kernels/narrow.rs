@@ -405,7 +405,7 @@ fn forward_tile_body<V: Vector>(
 ) {
     // Strip widths by output channels: `C·S` accumulators, at most 12 of the 16 registers.
     match g.c_out {
-        1 => forward_tile_c::<V, 1, 4>(g, x, wt, bias, t, buf, dst),
+        1 => forward_tile_c::<V, 1, 8>(g, x, wt, bias, t, buf, dst),
         2 => forward_tile_c::<V, 2, 3>(g, x, wt, bias, t, buf, dst),
         3 => forward_tile_c::<V, 3, 2>(g, x, wt, bias, t, buf, dst),
         4 => forward_tile_c::<V, 4, 2>(g, x, wt, bias, t, buf, dst),
@@ -488,6 +488,16 @@ fn forward_span<V: Vector, const C: usize, const S: usize, const KW: usize>(
             }
         }
         x0 += S * LANES;
+    }
+    // Wide strips leave up to 8·S − 8 pixels: half-width strips first where S > 4.
+    while S > 4 && x0 + 4 * LANES <= x1 {
+        let acc = forward_strip::<V, C, 4, KW>(g, src, wt, b, r0, x0);
+        for c in 0..C {
+            for s in 0..4 {
+                acc[c][s].store(&mut planes[c][at(x0) + s * LANES..]);
+            }
+        }
+        x0 += 4 * LANES;
     }
     while x0 + LANES <= x1 {
         let acc = forward_strip::<V, C, 1, KW>(g, src, wt, b, r0, x0);

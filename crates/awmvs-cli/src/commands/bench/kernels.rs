@@ -54,7 +54,7 @@ pub fn run(a: KernelsArgs) -> Result<()> {
     }
     let mut results = Vec::new();
     println!(
-        "{:<24} {:<12} {:<9} {:>7} {:>9} {:>9} {:>8} {:>8} {:>7} {:>7} {:>10}",
+        "{:<24} {:<12} {:<9} {:>7} {:>9} {:>9} {:>8} {:>8} {:>7} {:>8} {:>9} {:>7} {:>10}",
         "layer",
         "pass",
         "kernel",
@@ -64,6 +64,8 @@ pub fn run(a: KernelsArgs) -> Result<()> {
         "ours GF",
         "burn GF",
         "ours %",
+        "floor ms",
+        "of bound",
         "speedup",
         "vs im2col"
     );
@@ -80,7 +82,7 @@ pub fn run(a: KernelsArgs) -> Result<()> {
                         .direct_seconds
                         .map_or("-".to_string(), |d| format!("{:.2}x", d / t.ours_seconds));
                     println!(
-                        "{:<24} {:<12} {:<9} {:>7} {:>9.2} {:>9.2} {:>8.1} {:>8.1} {:>6.0}% {:>6.2}x {:>10}",
+                        "{:<24} {:<12} {:<9} {:>7} {:>9.2} {:>9.2} {:>8.1} {:>8.1} {:>6.0}% {:>8.3} {:>8.0}% {:>6.2}x {:>10}",
                         t.case.name,
                         t.pass.name(),
                         t.kernel.name(),
@@ -90,6 +92,8 @@ pub fn run(a: KernelsArgs) -> Result<()> {
                         t.ours_gflops,
                         t.burn_gflops,
                         100.0 * t.ours_gflops / peak,
+                        1e3 * t.floor_seconds,
+                        100.0 * t.of_bound(peak),
                         t.burn_seconds / t.ours_seconds,
                         vs_direct
                     );
