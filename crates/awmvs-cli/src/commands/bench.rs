@@ -61,7 +61,7 @@ enum BenchCommand {
     /// the square's number at the same thread count.
     #[command(verbatim_doc_comment)]
     Gemm(gemm::GemmArgs),
-    /// Each conv2d shape of the network, ours against burn-flex's, as a fraction of the peak.
+    /// Each conv2d shape of the network, ours against burn-flex's, the GEMM peak and its memory floor.
     ///
     /// For every distinct conv2d of the network at --height x --width with --views views
     /// (DRENet on every view, the gate, the HU-LSTM cells at their scales, the depth logit),
