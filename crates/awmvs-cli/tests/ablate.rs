@@ -1,6 +1,7 @@
 //! `awmvs ablate` end to end on the smoke config (2 variants × 2 seeds, 3 steps each): the
 //! report's rows agree with every run's eval.json, the chart is a PNG, a second invocation
-//! skips finished runs and a run without eval.json is evaluated again.
+//! skips finished runs and a run without eval.json is evaluated again, and results kept with
+//! `--results` carry the ablation to a fresh output folder (another machine) without training.
 
 mod common;
 use common::{awmvs, text};
@@ -162,6 +163,68 @@ fn ablate_writes_a_report_consistent_with_the_runs_and_resumes() {
         .filter(|l| l.contains("\"split\":\"train\""))
         .count();
     assert_eq!(train_lines, 3, "no step may be trained twice:\n{metrics}");
+
+    // `--results`: the finished runs' results are kept there; a fresh output folder (as on
+    // another machine, without the run folders) then trains nothing and reports the same rows.
+    let with_results = |out: &str| {
+        let mut a: Vec<&str> = vec!["ablate", "--config", cfg.to_str().unwrap()];
+        a.extend(["--out", out, "--results", "kept"]);
+        let o = awmvs(&a, tmp.path());
+        assert!(o.status.success(), "{}", text(&o));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let log = with_results("abl");
+    assert_eq!(log.matches("finished earlier, skipped").count(), 4, "{log}");
+    for run in [
+        "ce_s0",
+        "ce_s1",
+        "adaptive_wasserstein_s0",
+        "adaptive_wasserstein_s1",
+    ] {
+        let kept: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(tmp.path().join(format!("kept/{run}.json"))).unwrap(),
+        )
+        .unwrap();
+        let local: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join(format!("runs/{run}/eval.json"))).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(kept["mean"], local["mean"], "{run}");
+        assert!(
+            kept["train_toml"]
+                .as_str()
+                .unwrap()
+                .contains("steps_per_epoch = 3")
+        );
+    }
+    let log = with_results("abl_elsewhere");
+    assert_eq!(
+        log.matches("carried from --results, skipped").count(),
+        4,
+        "{log}"
+    );
+    let elsewhere = tmp.path().join("abl_elsewhere");
+    assert!(!elsewhere.join("runs").exists(), "nothing may be trained");
+    let report2 = std::fs::read_to_string(elsewhere.join("report.md")).unwrap();
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for variant in ["ce", "adaptive_wasserstein"] {
+        assert_eq!(row(&report2, variant), row(&report, variant), "{variant}");
+    }
+
+    // A kept result of another config is not taken: that run is trained again.
+    let path = tmp.path().join("kept/ce_s0.json");
+    let mut kept: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    kept["train_toml"] = serde_json::Value::String("epochs = 7".into());
+    std::fs::write(&path, kept.to_string()).unwrap();
+    let log = with_results("abl_elsewhere");
+    assert_eq!(
+        log.matches("carried from --results, skipped").count(),
+        3,
+        "{log}"
+    );
+    assert!(log.contains("a result of another config"), "{log}");
+    assert!(elsewhere.join("runs/ce_s0/eval.json").is_file());
 }
 
 #[test]

@@ -11,6 +11,11 @@
 //! A run is finished when `eval.json` names a checkpoint that exists, at the run's last step,
 //! made with the current evaluation settings; re-running skips finished runs, resumes
 //! interrupted training exactly (the trainer's checkpoints) and re-evaluates the rest.
+//!
+//! With a results folder ([`Ablation::with_results`]) each finished run's `eval.json` is also
+//! kept as `RESULTS/<variant>_s<seed>.json`, and a result found there counts as finished when
+//! its training config and evaluation settings are the run's: a small folder to commit, so an
+//! ablation longer than one machine's life goes on from another machine.
 
 pub mod config;
 pub mod report;
@@ -40,6 +45,10 @@ pub enum AblateEvent<'a> {
     RunStarted { name: &'a str },
     /// Run `name` was finished by an earlier invocation: skipped.
     RunSkipped { name: &'a str },
+    /// Run `name`'s result was found in the results folder (finished elsewhere): skipped.
+    RunCarried { name: &'a str },
+    /// `path` holds a result for run `name` made with another config: it is run again.
+    CarriedMismatch { name: &'a str, path: &'a Path },
     /// Training of run `name` (of `variant`) starts at step `start` and goes to `until`.
     TrainStarted {
         name: &'a str,
@@ -345,6 +354,7 @@ fn evaluate_run(
         eval: eval.clone(),
         scenes: results,
         mean,
+        train_toml: Some(run.train.to_toml()?),
     };
     write_text(
         &run.dir.join("eval.json"),
@@ -361,6 +371,16 @@ pub struct Ablation {
     out: PathBuf,
     runs: Vec<RunPlan>,
     scenes: Vec<EvalScene>,
+    /// Where finished runs' results are kept and carried from ([`Ablation::with_results`]).
+    results: Option<PathBuf>,
+}
+
+/// What the results folder holds for one run.
+enum Carried {
+    Absent,
+    Matching(Box<RunEval>),
+    /// A result of another config or evaluation, at this path.
+    Mismatch(PathBuf),
 }
 
 impl Ablation {
@@ -425,7 +445,56 @@ impl Ablation {
             out,
             runs,
             scenes,
+            results: None,
         })
+    }
+
+    /// Keeps each finished run's result in `dir` (`<variant>_s<seed>.json`) and counts a
+    /// matching result found there as finished, without its run folder.
+    pub fn with_results(mut self, dir: PathBuf) -> Self {
+        self.results = Some(dir);
+        self
+    }
+
+    /// The result of `run` in the results folder, if any.
+    fn carried(&self, run: &RunPlan) -> Result<Carried> {
+        let Some(dir) = &self.results else {
+            return Ok(Carried::Absent);
+        };
+        let path = dir.join(format!("{}.json", run.name()));
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            return Ok(Carried::Absent);
+        };
+        let saved: RunEval = serde_json::from_str(&text).map_err(|e| {
+            PipelineError::Invalid(format!(
+                "{}: expected an ablation run's result (eval.json): {e}",
+                path.display()
+            ))
+        })?;
+        let want = run.train.to_toml()?;
+        let matches = saved.eval == self.eval
+            && saved.variant == run.variant.name
+            && saved.seed == run.seed
+            && saved.train_toml.as_deref() == Some(want.as_str());
+        Ok(if matches {
+            Carried::Matching(Box::new(saved))
+        } else {
+            Carried::Mismatch(path)
+        })
+    }
+
+    /// Writes `result` of `run` to the results folder, with its training config.
+    fn keep(&self, run: &RunPlan, result: &RunEval) -> Result<()> {
+        let Some(dir) = &self.results else {
+            return Ok(());
+        };
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let mut kept = result.clone();
+        kept.train_toml = Some(run.train.to_toml()?);
+        write_text(
+            &dir.join(format!("{}.json", run.name())),
+            &serde_json::to_string_pretty(&kept)?,
+        )
     }
 
     /// The number of (variant, seed) runs.
@@ -449,8 +518,21 @@ impl Ablation {
             progress.event(AblateEvent::RunStarted { name: &name });
             if let Some(done) = finished(run, &self.eval) {
                 progress.event(AblateEvent::RunSkipped { name: &name });
+                self.keep(run, &done)?;
                 results.push(done);
                 continue;
+            }
+            match self.carried(run)? {
+                Carried::Matching(done) => {
+                    progress.event(AblateEvent::RunCarried { name: &name });
+                    results.push(*done);
+                    continue;
+                }
+                Carried::Mismatch(path) => progress.event(AblateEvent::CarriedMismatch {
+                    name: &name,
+                    path: &path,
+                }),
+                Carried::Absent => {}
             }
             let Some(t) = train_run(run, stop, progress)? else {
                 return Ok(AblateOutcome::StoppedDuring { run: name });
@@ -479,6 +561,7 @@ impl Ablation {
                 result: &result,
                 train_seconds: seconds,
             });
+            self.keep(run, &result)?;
             results.push(result);
             if stop.load(Ordering::SeqCst) {
                 return Ok(AblateOutcome::StoppedAfter { run: name });

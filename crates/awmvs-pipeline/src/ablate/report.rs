@@ -112,6 +112,10 @@ pub struct RunEval {
     pub scenes: Vec<SceneResult>,
     /// Mean over the held-out scenes.
     pub mean: Metrics,
+    /// The run's effective training config (TOML): what a result carried to another machine
+    /// (`awmvs ablate --results`) is matched against. Absent in results from before it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_toml: Option<String>,
 }
 
 /// Mean and sample standard deviation (n − 1; `None` for a single value) of some values.
@@ -477,6 +481,7 @@ mod tests {
                 within_1: Some(w1),
                 ..Metrics::default()
             },
+            train_toml: None,
         }
     }
 

@@ -27,6 +27,12 @@ pub struct Args {
     /// Output folder (default: the config's `out`, else runs/<config file stem>).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Also keep each finished run's result as DIR/<variant>_s<seed>.json (its eval.json with
+    /// its training config), and count a matching result found there as finished: a small
+    /// folder to commit, so an ablation longer than one machine's life goes on from another
+    /// (e.g. docs/ablation/medium/results for configs/ablate_medium.toml).
+    #[arg(long, value_name = "DIR")]
+    pub results: Option<PathBuf>,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -85,6 +91,17 @@ impl AblateProgress for AblateBars {
                     .suspend(|| tracing::info!("{name}: finished earlier, skipped"));
                 self.runs.inc(1);
             }
+            AblateEvent::RunCarried { name } => {
+                self.mp
+                    .suspend(|| tracing::info!("{name}: result carried from --results, skipped"));
+                self.runs.inc(1);
+            }
+            AblateEvent::CarriedMismatch { name, path } => self.mp.suspend(|| {
+                tracing::warn!(
+                    "{name}: {} is a result of another config or evaluation; running again",
+                    path.display()
+                )
+            }),
             AblateEvent::TrainStarted {
                 name,
                 variant,
@@ -157,7 +174,10 @@ pub fn run(args: Args) -> Result<()> {
     let mut bars = Bars::new();
     let ablation = Ablation::prepare(&args.config, args.out.as_deref(), &mut bars);
     bars.finish();
-    let ablation = ablation?;
+    let mut ablation = ablation?;
+    if let Some(dir) = args.results.clone() {
+        ablation = ablation.with_results(dir);
+    }
 
     ctrlc::set_handler(|| {
         if STOP.swap(true, Ordering::SeqCst) {
