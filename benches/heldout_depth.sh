@@ -10,6 +10,7 @@
 #
 # With no arguments it scores the built-in weights and the plane sweep.
 set -euo pipefail
+. "$(dirname "$0")/methods.sh"
 A=${AWMVS:-target/release/awmvs}
 OUT=${OUT:-runs/heldout_depth}
 PHOTO=${PHOTO_SEEDS:-9201 9202 9203 9204}
@@ -21,13 +22,7 @@ done
 METHODS=("builtin=" "sweep=plane-sweep")
 [ $# -gt 0 ] && METHODS=("$@")
 for m in "${METHODS[@]}"; do
-    name=${m%%=*}
-    w=${m#*=}
-    case $w in
-        "") extra=() ;;
-        plane-sweep) extra=(--method plane-sweep) ;;
-        *) extra=(--weights "$w") ;;
-    esac
+    parse_method "$m"
     line="$name"
     for s in $PHOTO; do
         S=$OUT/scenes/photo_s$s

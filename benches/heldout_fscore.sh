@@ -9,6 +9,7 @@
 # NAME=WEIGHTS is a weights file, NAME= the built-in weights, NAME=plane-sweep the plane sweep;
 # with no arguments: the built-in weights and the plane sweep.
 set -euo pipefail
+. "$(dirname "$0")/methods.sh"
 A=${AWMVS:-target/release/awmvs}
 OUT=${OUT:-runs/heldout_depth}
 SEEDS=${PHOTO_SEEDS:-9201 9202 9203 9204}
@@ -22,13 +23,7 @@ import glob
 v=[float(open(f).read().split('\n')[11].split()[1]) for f in sorted(glob.glob('$S/cams/*_cam.txt'))]
 print(sum(v)/len(v))")
   for m in "${METHODS[@]}"; do
-    name=${m%%=*}
-    w=${m#*=}
-    case $w in
-      "") extra=() ;;
-      plane-sweep) extra=(--method plane-sweep) ;;
-      *) extra=(--weights "$w") ;;
-    esac
+    parse_method "$m"
     R=$OUT/fscore/$s/$name
     $A reconstruct "$S" --out "$R" --views 3 --depth-num 48 --overwrite -q "${extra[@]}" > /dev/null
     tau1=$(python3 -c "print(1*$unit)"); tau2=$(python3 -c "print(2*$unit)")
