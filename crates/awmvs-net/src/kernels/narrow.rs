@@ -481,29 +481,18 @@ fn forward_span<V: Vector, const C: usize, const S: usize, const KW: usize>(
     let at = |x: usize| out0 + x - span[0];
     while x0 + S * LANES <= x1 {
         let acc = forward_strip::<V, C, S, KW>(g, src, wt, b, r0, x0);
-        // Index loops, fully unrolled (see `weight_grad_rows`).
-        for c in 0..C {
-            for s in 0..S {
-                acc[c][s].store(&mut planes[c][at(x0) + s * LANES..]);
-            }
-        }
+        store_strip(&acc, planes, at(x0));
         x0 += S * LANES;
     }
     // Wide strips leave up to 8·S − 8 pixels: half-width strips first where S > 4.
     while S > 4 && x0 + 4 * LANES <= x1 {
         let acc = forward_strip::<V, C, 4, KW>(g, src, wt, b, r0, x0);
-        for c in 0..C {
-            for s in 0..4 {
-                acc[c][s].store(&mut planes[c][at(x0) + s * LANES..]);
-            }
-        }
+        store_strip(&acc, planes, at(x0));
         x0 += 4 * LANES;
     }
     while x0 + LANES <= x1 {
         let acc = forward_strip::<V, C, 1, KW>(g, src, wt, b, r0, x0);
-        for c in 0..C {
-            acc[c][0].store(&mut planes[c][at(x0)..]);
-        }
+        store_strip(&acc, planes, at(x0));
         x0 += LANES;
     }
     for x in x0..x1 {
@@ -522,6 +511,21 @@ fn forward_span<V: Vector, const C: usize, const S: usize, const KW: usize>(
         }
         for (plane, s) in planes.iter_mut().zip(sum) {
             plane[at(x)] = s;
+        }
+    }
+}
+
+/// Stores a strip's outputs: `planes[c][at + 8s..][..8] = acc[c][s]`.
+#[inline(always)]
+fn store_strip<V: Vector, const C: usize, const S: usize>(
+    acc: &[[V; S]; C],
+    planes: &mut [&mut [f32]; C],
+    at: usize,
+) {
+    // Index loops, fully unrolled (see `add_lane_sums`).
+    for c in 0..C {
+        for s in 0..S {
+            acc[c][s].store(&mut planes[c][at + s * LANES..]);
         }
     }
 }
@@ -779,20 +783,32 @@ fn weight_grad_rows<V: Vector, const C: usize, const KW: usize, const S: usize>(
                     x0 += S * LANES;
                 }
             }
-            // Plain index loops (fully unrolled): an iterator that the compiler does not inline
-            // would take the accumulators' address and keep them in memory.
-            for kx in 0..KW {
-                for c in 0..C {
-                    let mut sum = 0.0f32;
-                    for s in 0..S {
-                        let lanes = acc[kx][c][s].to_array();
-                        for v in lanes {
-                            sum += v;
-                        }
-                    }
-                    partial[((c * g.c_in + ci) * kh + ky) * KW + kx] += sum;
+            add_lane_sums(&acc, partial, |c, kx| {
+                ((c * g.c_in + ci) * kh + ky) * KW + kx
+            });
+        }
+    }
+}
+
+/// `partial[index(a, kx)] += Σ_{s, lane} acc[kx][a][s][lane]`, summed in that order (so the
+/// result does not depend on which caller ran).
+#[inline(always)]
+fn add_lane_sums<V: Vector, const A: usize, const KW: usize, const S: usize>(
+    acc: &[[[V; S]; A]; KW],
+    partial: &mut [f32],
+    index: impl Fn(usize, usize) -> usize,
+) {
+    // Plain index loops (fully unrolled): an iterator that the compiler does not inline
+    // would take the accumulators' address and keep them in memory.
+    for kx in 0..KW {
+        for a in 0..A {
+            let mut sum = 0.0f32;
+            for s in 0..S {
+                for v in acc[kx][a][s].to_array() {
+                    sum += v;
                 }
             }
+            partial[index(a, kx)] += sum;
         }
     }
 }
@@ -843,17 +859,7 @@ fn weight_grad_rows_by_input<V: Vector, const C: usize, const KW: usize, const S
                     x0 += S * LANES;
                 }
             }
-            for kx in 0..KW {
-                for ci in 0..C {
-                    let mut sum = 0.0f32;
-                    for s in 0..S {
-                        for v in acc[kx][ci][s].to_array() {
-                            sum += v;
-                        }
-                    }
-                    partial[((co * C + ci) * kh + ky) * KW + kx] += sum;
-                }
-            }
+            add_lane_sums(&acc, partial, |ci, kx| ((co * C + ci) * kh + ky) * KW + kx);
         }
     }
 }
