@@ -1,7 +1,8 @@
 //! `awmvs ablate` end to end on the smoke config (2 variants × 2 seeds, 3 steps each): the
 //! report's rows agree with every run's eval.json, the chart is a PNG, a second invocation
-//! skips finished runs and a run without eval.json is evaluated again, and results kept with
-//! `--results` carry the ablation to a fresh output folder (another machine) without training.
+//! skips finished runs and a run without eval.json is evaluated again, results kept with
+//! `--results` carry the ablation to a fresh output folder (another machine) without training,
+//! and `--shard K/N` runs only its share of the runs.
 
 mod common;
 use common::{awmvs, text};
@@ -225,6 +226,48 @@ fn ablate_writes_a_report_consistent_with_the_runs_and_resumes() {
     );
     assert!(log.contains("a result of another config"), "{log}");
     assert!(elsewhere.join("runs/ce_s0/eval.json").is_file());
+
+    // `--shard 2/2`: only the second and the fourth run (config order), the same results as
+    // the unsharded runs, and no report.
+    let mut a: Vec<&str> = vec!["ablate", "--config", cfg.to_str().unwrap()];
+    a.extend([
+        "--out",
+        "abl_shard",
+        "--results",
+        "kept_shard",
+        "--shard",
+        "2/2",
+    ]);
+    let o = awmvs(&a, tmp.path());
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("2 runs of this shard evaluated (of 4)"),
+        "{}",
+        text(&o)
+    );
+    let mut names: Vec<String> = std::fs::read_dir(tmp.path().join("kept_shard"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["adaptive_wasserstein_s1.json", "ce_s1.json"]);
+    for name in &names {
+        let read = |dir: &str| -> serde_json::Value {
+            let path = tmp.path().join(dir).join(name);
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+        };
+        assert_eq!(read("kept_shard")["mean"], read("kept")["mean"], "{name}");
+    }
+    assert!(!tmp.path().join("abl_shard/report.md").exists());
+    let o = awmvs(
+        &[&a[..a.len() - 2], &["--shard", "3/2"]].concat(),
+        tmp.path(),
+    );
+    assert!(
+        !o.status.success() && text(&o).contains("expected K/N"),
+        "{}",
+        text(&o)
+    );
 }
 
 #[test]

@@ -90,6 +90,9 @@ pub enum AblateOutcome {
     StoppedDuring { run: String },
     /// Stopped after run `run` was evaluated.
     StoppedAfter { run: String },
+    /// Every run of this shard ([`Ablation::with_shard`]) is evaluated: `runs` of the
+    /// ablation's `total`. No report: that is written by a run without a shard.
+    ShardFinished { runs: usize, total: usize },
 }
 
 /// One (variant, seed) run.
@@ -373,6 +376,8 @@ pub struct Ablation {
     scenes: Vec<EvalScene>,
     /// Where finished runs' results are kept and carried from ([`Ablation::with_results`]).
     results: Option<PathBuf>,
+    /// `(k, n)`: only every n-th run from the k-th (1-based) ([`Ablation::with_shard`]).
+    shard: Option<(usize, usize)>,
 }
 
 /// What the results folder holds for one run.
@@ -446,6 +451,7 @@ impl Ablation {
             runs,
             scenes,
             results: None,
+            shard: None,
         })
     }
 
@@ -454,6 +460,20 @@ impl Ablation {
     pub fn with_results(mut self, dir: PathBuf) -> Self {
         self.results = Some(dir);
         self
+    }
+
+    /// Runs only runs `k − 1, k − 1 + n, k − 1 + 2n, …` (in config order: variants, then
+    /// seeds) and writes no report, so that `n` processes (e.g. one thread each, with their own
+    /// output folders and one results folder) share an ablation; a run without a shard then
+    /// finds every result and writes the report. `1 ≤ k ≤ n`.
+    pub fn with_shard(mut self, k: usize, n: usize) -> Result<Self> {
+        if n == 0 || k == 0 || k > n {
+            return Err(PipelineError::Invalid(format!(
+                "shard {k}/{n}: expected K/N with 1 <= K <= N"
+            )));
+        }
+        self.shard = Some((k, n));
+        Ok(self)
     }
 
     /// The result of `run` in the results folder, if any.
@@ -497,9 +517,15 @@ impl Ablation {
         )
     }
 
-    /// The number of (variant, seed) runs.
+    /// The number of (variant, seed) runs this invocation goes through (its shard's).
     pub fn num_runs(&self) -> usize {
-        self.runs.len()
+        self.planned().count()
+    }
+
+    /// The runs of this invocation: all, or the shard's.
+    fn planned(&self) -> impl Iterator<Item = &RunPlan> {
+        let (k, n) = self.shard.unwrap_or((1, 1));
+        self.runs.iter().skip(k - 1).step_by(n)
     }
 
     /// Trains and evaluates every run not finished earlier, then writes `DIR/report.md`
@@ -513,7 +539,7 @@ impl Ablation {
         progress: &mut dyn AblateProgress,
     ) -> Result<AblateOutcome> {
         let mut results: Vec<RunEval> = Vec::new();
-        for run in &self.runs {
+        for run in self.planned() {
             let name = run.name();
             progress.event(AblateEvent::RunStarted { name: &name });
             if let Some(done) = finished(run, &self.eval) {
@@ -566,6 +592,12 @@ impl Ablation {
             if stop.load(Ordering::SeqCst) {
                 return Ok(AblateOutcome::StoppedAfter { run: name });
             }
+        }
+        if self.shard.is_some() {
+            return Ok(AblateOutcome::ShardFinished {
+                runs: results.len(),
+                total: self.runs.len(),
+            });
         }
 
         let summaries: Vec<VariantSummary> = self

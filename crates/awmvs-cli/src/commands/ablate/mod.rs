@@ -33,6 +33,25 @@ pub struct Args {
     /// (e.g. docs/ablation/medium/results for configs/ablate_medium.toml).
     #[arg(long, value_name = "DIR")]
     pub results: Option<PathBuf>,
+    /// Only every N-th run from the K-th (config order), and no report: N processes share the
+    /// CPU better than one (e.g. `RAYON_NUM_THREADS=1 awmvs ablate ... --shard 1/2 --out A`
+    /// and `--shard 2/2 --out B`, both with the same --results DIR; then the same command
+    /// without --shard finds every result there and writes the report).
+    #[arg(long, value_name = "K/N", value_parser = parse_shard, requires = "results")]
+    pub shard: Option<(usize, usize)>,
+}
+
+fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("`{s}`: expected K/N, two whole numbers with 1 <= K <= N (e.g. 1/2)");
+    let (k, n) = s.split_once('/').ok_or_else(bad)?;
+    let (k, n): (usize, usize) = (
+        k.trim().parse().map_err(|_| bad())?,
+        n.trim().parse().map_err(|_| bad())?,
+    );
+    if k == 0 || k > n {
+        return Err(bad());
+    }
+    Ok((k, n))
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -178,6 +197,9 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(dir) = args.results.clone() {
         ablation = ablation.with_results(dir);
     }
+    if let Some((k, n)) = args.shard {
+        ablation = ablation.with_shard(k, n)?;
+    }
 
     ctrlc::set_handler(|| {
         if STOP.swap(true, Ordering::SeqCst) {
@@ -220,6 +242,9 @@ pub fn run(args: Args) -> Result<()> {
         AblateOutcome::StoppedAfter { run } => {
             println!("interrupted after {run}: run the same command again to continue")
         }
+        AblateOutcome::ShardFinished { runs, total } => println!(
+            "{runs} runs of this shard evaluated (of {total}); no report: once every shard is done, run the command without --shard (with the same --results) to write it"
+        ),
     }
     Ok(())
 }
