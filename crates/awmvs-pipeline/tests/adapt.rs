@@ -77,7 +77,7 @@ fn pseudo_labels_keep_consistent_depths_exactly_and_drop_a_corrupted_block() {
     write_folder(&pred, &scene, &depths);
     let out = dir.path().join("labels");
     let cfg = PseudoLabelConfig::default();
-    let kept = write_pseudo_labels(&pred, &out, &cfg, true).unwrap();
+    let kept = write_pseudo_labels(&pred, &out, &cfg, true, None).unwrap();
     assert_eq!(kept.len(), 4);
     let label0 = read_depth_pfm(&out.join("depths/00000000.pfm")).unwrap();
     let mut in_block = 0;
@@ -110,7 +110,7 @@ fn pseudo_labels_keep_consistent_depths_exactly_and_drop_a_corrupted_block() {
         min_sources: 10,
         ..cfg
     };
-    let kept = write_pseudo_labels(&pred, &dir.path().join("strict"), &strict, true).unwrap();
+    let kept = write_pseudo_labels(&pred, &dir.path().join("strict"), &strict, true, None).unwrap();
     assert!(kept.iter().all(|(_, k)| *k == 0.0), "{kept:?}");
 }
 

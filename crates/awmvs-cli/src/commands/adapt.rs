@@ -12,7 +12,8 @@ use std::path::{Path, PathBuf};
 /// Pseudo-labels (default): every view is predicted once by the label source (the classical
 /// plane sweep by default, or the network itself); the pixels whose depth at least one other
 /// view confirms (fusion's round trip, within 1 px and 1% depth by default) become training
-/// targets, and the network (the built-in weights, or --weights) is fine-tuned on them with
+/// targets (predicted at twice the size and planes, where the images allow, then brought down
+/// to the prediction's pixels: --label-scale), and the network (the built-in weights, or --weights) is fine-tuned on them with
 /// the paper's loss. `--supervision photometric` trains on the images alone instead: each
 /// source warped into the reference through the predicted depth must look like it (SSIM + L1,
 /// the best source per pixel), plus edge-aware smoothness; `both` adds the two. The
@@ -42,13 +43,18 @@ pub struct AdaptArgs {
     /// Where the pseudo-labels come from.
     #[arg(long, value_enum)]
     pub labels: Option<LabelName>,
+    /// The label source predicts at up to this many times the prediction's size and planes
+    /// (default 2; never above the images' own size), and its confirmed depths are brought down
+    /// to the prediction's pixels. 1: labels at the prediction's size.
+    #[arg(long)]
+    pub label_scale: Option<f64>,
     /// Fine-tuning steps (default 200).
     #[arg(long)]
     pub adapt_steps: Option<u64>,
     /// Fine-tuning learning rate (default 1e-4, constant).
     #[arg(long)]
     pub adapt_lr: Option<f64>,
-    /// Depth planes of a training sample (default 32).
+    /// Depth planes of a training sample (default: the prediction's --depth-num, at most 128).
     #[arg(long)]
     pub adapt_depth_num: Option<usize>,
 }
@@ -82,6 +88,9 @@ impl AdaptArgs {
                 LabelName::PlaneSweep => LabelSource::PlaneSweep,
                 LabelName::Network => LabelSource::Network,
             };
+        }
+        if let Some(v) = self.label_scale {
+            cfg.labels.scale = v;
         }
         if let Some(v) = self.adapt_steps {
             cfg.train.steps = v;

@@ -366,6 +366,26 @@ fn evaluate_run(
     Ok(result)
 }
 
+/// One of `n` interleaved parts of an ablation: runs `k − 1, k − 1 + n, k − 1 + 2n, …` in
+/// config order (variants, then seeds); `1 ≤ k ≤ n`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    k: usize,
+    n: usize,
+}
+
+impl Shard {
+    /// Shard `k` of `n` (1-based), or an error naming what `K/N` must be.
+    pub fn new(k: usize, n: usize) -> Result<Self> {
+        if n == 0 || k == 0 || k > n {
+            return Err(PipelineError::Invalid(format!(
+                "shard {k}/{n}: expected K/N with 1 <= K <= N"
+            )));
+        }
+        Ok(Self { k, n })
+    }
+}
+
 /// An ablation ready to run: its config checked, its runs planned, `DIR/ablate.toml` and the
 /// held-out scenes written.
 pub struct Ablation {
@@ -376,8 +396,8 @@ pub struct Ablation {
     scenes: Vec<EvalScene>,
     /// Where finished runs' results are kept and carried from ([`Ablation::with_results`]).
     results: Option<PathBuf>,
-    /// `(k, n)`: only every n-th run from the k-th (1-based) ([`Ablation::with_shard`]).
-    shard: Option<(usize, usize)>,
+    /// Only every n-th run from the k-th ([`Ablation::with_shard`]).
+    shard: Option<Shard>,
 }
 
 /// What the results folder holds for one run.
@@ -462,18 +482,12 @@ impl Ablation {
         self
     }
 
-    /// Runs only runs `k − 1, k − 1 + n, k − 1 + 2n, …` (in config order: variants, then
-    /// seeds) and writes no report, so that `n` processes (e.g. one thread each, with their own
-    /// output folders and one results folder) share an ablation; a run without a shard then
-    /// finds every result and writes the report. `1 ≤ k ≤ n`.
-    pub fn with_shard(mut self, k: usize, n: usize) -> Result<Self> {
-        if n == 0 || k == 0 || k > n {
-            return Err(PipelineError::Invalid(format!(
-                "shard {k}/{n}: expected K/N with 1 <= K <= N"
-            )));
-        }
-        self.shard = Some((k, n));
-        Ok(self)
+    /// Runs only the runs of `shard` and writes no report, so that `n` processes (e.g. one
+    /// thread each, with their own output folders and one results folder) share an ablation;
+    /// a run without a shard then finds every result and writes the report.
+    pub fn with_shard(mut self, shard: Shard) -> Self {
+        self.shard = Some(shard);
+        self
     }
 
     /// The result of `run` in the results folder, if any.
@@ -524,7 +538,7 @@ impl Ablation {
 
     /// The runs of this invocation: all, or the shard's.
     fn planned(&self) -> impl Iterator<Item = &RunPlan> {
-        let (k, n) = self.shard.unwrap_or((1, 1));
+        let Shard { k, n } = self.shard.unwrap_or(Shard { k: 1, n: 1 });
         self.runs.iter().skip(k - 1).step_by(n)
     }
 

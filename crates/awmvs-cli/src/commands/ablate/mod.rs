@@ -5,7 +5,7 @@ use crate::progress::{self, Bars};
 use anyhow::{Context, Result};
 use awmvs_pipeline::PredictEvent;
 use awmvs_pipeline::Progress;
-use awmvs_pipeline::ablate::{AblateEvent, AblateOutcome, AblateProgress, Ablation};
+use awmvs_pipeline::ablate::{AblateEvent, AblateOutcome, AblateProgress, Ablation, Shard};
 use awmvs_train::Event;
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget};
 use std::path::PathBuf;
@@ -38,20 +38,18 @@ pub struct Args {
     /// and `--shard 2/2 --out B`, both with the same --results DIR; then the same command
     /// without --shard finds every result there and writes the report).
     #[arg(long, value_name = "K/N", value_parser = parse_shard, requires = "results")]
-    pub shard: Option<(usize, usize)>,
+    pub shard: Option<Shard>,
 }
 
-fn parse_shard(s: &str) -> Result<(usize, usize), String> {
-    let bad = || format!("`{s}`: expected K/N, two whole numbers with 1 <= K <= N (e.g. 1/2)");
+/// `--shard K/N`: two whole numbers, then [`Shard::new`]'s range check.
+fn parse_shard(s: &str) -> Result<Shard, String> {
+    let bad = || format!("`{s}`: expected K/N, two whole numbers (e.g. 1/2)");
     let (k, n) = s.split_once('/').ok_or_else(bad)?;
-    let (k, n): (usize, usize) = (
+    let (k, n) = (
         k.trim().parse().map_err(|_| bad())?,
         n.trim().parse().map_err(|_| bad())?,
     );
-    if k == 0 || k > n {
-        return Err(bad());
-    }
-    Ok((k, n))
+    Shard::new(k, n).map_err(|e| format!("`{s}`: {e}"))
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -197,8 +195,8 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(dir) = args.results.clone() {
         ablation = ablation.with_results(dir);
     }
-    if let Some((k, n)) = args.shard {
-        ablation = ablation.with_shard(k, n)?;
+    if let Some(shard) = args.shard {
+        ablation = ablation.with_shard(shard);
     }
 
     ctrlc::set_handler(|| {
