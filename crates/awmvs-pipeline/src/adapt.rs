@@ -83,7 +83,7 @@ pub struct PseudoLabelConfig {
     /// `depth_num`; the confirmed depths are then brought down to the prediction's pixels
     /// (`min_share`). A plane sweep at twice the size sees texture that the prediction's size
     /// has averaged away (the Motorcycle pair, `docs/adapt.md`: 61% of the pixels labelled
-    /// right at 1, 72% at 2). 1: the prediction's own size and planes.
+    /// right at 1, 73% at 2). 1: the prediction's own size and planes.
     pub scale: f64,
     /// With `scale` above 1: a prediction pixel gets a label when at least this share of the
     /// label pixels whose centres lie in it carry one; the label is their median.
