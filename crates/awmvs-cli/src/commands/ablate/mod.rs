@@ -49,7 +49,7 @@ fn parse_shard(s: &str) -> Result<Shard, String> {
         k.trim().parse().map_err(|_| bad())?,
         n.trim().parse().map_err(|_| bad())?,
     );
-    Shard::new(k, n).map_err(|e| format!("`{s}`: {e}"))
+    Shard::new(k, n).map_err(|e| e.to_string())
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
