@@ -5,6 +5,30 @@
 use gemm::Parallelism;
 use std::time::Instant;
 
+/// Which microkernels the `gemm` crate picks on this CPU, as it does at run time: AVX-512F where
+/// it was built with `x86-v4` (this crate's feature of that name, on by default in the `awmvs`
+/// binary) and the CPU has AVX-512F; AVX2 + FMA where the CPU has FMA; otherwise its generic
+/// ones. Printed by `awmvs bench gemm` and `bench kernels`, so that peaks of two machines (or
+/// two builds) are compared knowingly.
+pub fn gemm_microkernels() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if cfg!(feature = "x86-v4") && std::arch::is_x86_feature_detected!("avx512f") {
+            return "AVX-512F (gemm built with x86-v4)";
+        }
+        let fma = std::arch::is_x86_feature_detected!("fma");
+        match (fma, cfg!(feature = "x86-v4")) {
+            (true, true) => "AVX2 + FMA (gemm built with x86-v4; no AVX-512F on this CPU)",
+            (true, false) => "AVX2 + FMA (gemm built without x86-v4)",
+            (false, _) => "scalar (no FMA on this CPU)",
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        "the gemm crate's own choice for this architecture"
+    }
+}
+
 /// One product `C (m x n) = A (m x k) · B (k x n)`, f32, all row-major.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct GemmShape {

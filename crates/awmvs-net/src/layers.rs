@@ -66,6 +66,10 @@ impl DeconvGnRelu {
     /// # Shapes
     /// `[N, C_in, H, W] → [N, C_out, 2H, 2W]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        crate::kernels::group_norm(&self.gn, self.conv.forward(x), true)
+        crate::kernels::group_norm(
+            &self.gn,
+            crate::kernels::conv_transpose2d_x2(&self.conv, x),
+            true,
+        )
     }
 }

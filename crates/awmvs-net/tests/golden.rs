@@ -754,6 +754,73 @@ fn conv2d_kernel_matches_pytorch_and_burn_values_and_gradients() {
     }
 }
 
+/// Number of cases in deconv.safetensors (tests/golden/make_golden_deconv.py).
+const DECONV_CASES: usize = 4;
+
+#[test]
+fn deconv_kernel_matches_pytorch_and_burn_values_and_gradients() {
+    // The HU-LSTM's ConvTranspose2d(k3, s2, p1, op1) as phases on our conv2d
+    // (kernels/deconv.rs), on a tape, under checkpointing and without a tape.
+    let g = Golden::open("deconv.safetensors");
+    for dev in [
+        Device::flex().autodiff(),
+        Device::flex().autodiff().gradient_checkpointing(),
+        Device::flex(),
+    ] {
+        for i in 0..DECONV_CASES {
+            let key = |k: &str| format!("deconv{i}.{k}");
+            let w: Tensor<4> = g.tensor(&key("weight"), &dev);
+            let [c_in, c_out, _, _] = w.dims();
+            let mut conv = burn::nn::conv::ConvTranspose2dConfig::new([c_in, c_out], [3, 3])
+                .with_stride([2, 2])
+                .with_padding([1, 1])
+                .with_padding_out([1, 1])
+                .init(&dev);
+            conv.weight = Param::from_tensor(w);
+            conv.bias = Some(Param::from_tensor(g.tensor(&key("bias"), &dev)));
+            assert!(awmvs_net::kernels::deconv::applies(&conv));
+            if !dev.is_autodiff() {
+                let x: Tensor<4> = g.tensor(&key("x"), &dev);
+                check(
+                    &g,
+                    &key("out"),
+                    awmvs_net::kernels::conv_transpose2d_x2(&conv, x),
+                );
+                continue;
+            }
+            let dout: Tensor<4> = g.tensor(&key("dout"), &dev);
+            let run = |ours: bool| {
+                let x: Tensor<4> = g.tensor::<4>(&key("x"), &dev).require_grad();
+                let out = if ours {
+                    awmvs_net::kernels::conv_transpose2d_x2(&conv, x.clone())
+                } else {
+                    conv.forward(x.clone())
+                };
+                let grads = (out.clone() * dout.clone()).sum().backward();
+                let dx = x.grad(&grads).expect("dx");
+                let dw = conv.weight.grad(&grads).expect("dweight");
+                let db = conv.bias.as_ref().unwrap().grad(&grads).expect("dbias");
+                (out.inner(), dx, dw, db)
+            };
+            let (out, dx, dw, db) = run(true);
+            check(&g, &key("out"), out.clone());
+            check(&g, &key("dx"), dx.clone());
+            check(&g, &key("dweight"), dw.clone());
+            check(&g, &key("dbias"), db.clone());
+            let (b_out, b_dx, b_dw, b_db) = run(false);
+            for (what, a, b) in [
+                ("out", to_vec(out).1, to_vec(b_out).1),
+                ("dx", to_vec(dx).1, to_vec(b_dx).1),
+                ("dweight", to_vec(dw).1, to_vec(b_dw).1),
+                ("dbias", to_vec(db).1, to_vec(b_db).1),
+            ] {
+                let e = max_rel_err(&format!("deconv{i} {what} vs burn"), &a, &b);
+                assert!(e <= TOL, "deconv{i} {what}: ours vs burn {e:.3e}");
+            }
+        }
+    }
+}
+
 #[test]
 fn conv2d_kernel_runs_without_a_tape_and_under_checkpointing() {
     // The plain flex path (streaming inference) and the checkpointed tape give the same numbers.

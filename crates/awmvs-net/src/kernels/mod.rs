@@ -51,6 +51,7 @@ macro_rules! simd_fn {
 }
 
 pub mod conv2d;
+pub mod deconv;
 mod extension;
 pub mod grid_sample;
 pub mod group_norm;
@@ -66,6 +67,7 @@ use burn::tensor::ops::ConvOptions;
 use burn::tensor::ops::{GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
 use burn::tensor::{DType, Device, Tensor};
 pub use conv2d::Conv2dGeometry;
+pub use deconv::conv_transpose2d_x2;
 use extension::AwmvsKernels;
 pub use grid_sample::GridSampleGeometry;
 

@@ -1,7 +1,7 @@
 //! `awmvs bench gemm`: the GEMM peak of this CPU (see the command's help).
 
 use anyhow::{Context, Result, bail};
-use awmvs_net::gemm_peak::{default_shapes, measure_gemm};
+use awmvs_net::gemm_peak::{default_shapes, gemm_microkernels, measure_gemm};
 use std::path::PathBuf;
 
 /// Options of `awmvs bench gemm`.
@@ -69,6 +69,7 @@ pub fn run(a: GemmArgs) -> Result<()> {
         "peak = the square product at the same thread count; load average {}",
         awmvs_bench::load::load_averages()
     );
+    println!("gemm microkernels: {}", gemm_microkernels());
     if let Some(path) = &a.json {
         let text = serde_json::to_string_pretty(&results)?;
         awmvs_io::write_atomic(path, |w| w.write_all(text.as_bytes()))

@@ -104,6 +104,10 @@ pub fn run(a: KernelsArgs) -> Result<()> {
         println!("GEMM peak at {threads} thread(s): {peak:.1} GFLOP/s");
     }
     println!("load average {}", awmvs_bench::load::load_averages());
+    println!(
+        "gemm microkernels: {}",
+        awmvs_net::gemm_peak::gemm_microkernels()
+    );
     if let Some(path) = &a.json {
         let text = serde_json::to_string_pretty(&results)?;
         awmvs_io::write_atomic(path, |w| w.write_all(text.as_bytes()))
