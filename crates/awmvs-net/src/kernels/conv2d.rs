@@ -13,8 +13,9 @@
 //!   ([`super::winograd`], 2.25x fewer multiplies); [`forward_direct`] is the im2col path.
 //! - **input gradient:** the forward on `dy` with the weights transposed and flipped and the
 //!   complementary padding `d·(k−1) − p` (exact for stride 1), so Winograd where it applies.
-//! - **weight gradient:** per tile, `dWᵀ[K, C_out] += cols · dy_tileᵀ`, one partial sum per rayon
-//!   job, added at the end.
+//! - **weight gradient:** per tile, the input and `dy` rows copied channel-last, then one GEMM
+//!   per tap over the tile's pixels (`dW[:, :, ky, kx] += dytᵀ · xp` at the tap's offset), one
+//!   partial sum per rayon job, added at the end in tile order.
 //!
 //! # Shapes
 //! `x [N, C_in, H, W]`, `weight [C_out, C_in, kh, kw]`, `bias [C_out]`,
@@ -148,6 +149,9 @@ pub(super) fn tiles(g: &Conv2dGeometry, target_px: usize) -> Vec<Tile> {
 thread_local! {
     /// One im2col buffer per thread, grown as needed and reused by every tile.
     static COLS: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    /// The weight gradient's channel-last input rows and `dy` rows, per thread.
+    static WGRAD_BUFS: RefCell<(Vec<f32>, Vec<f32>)> =
+        const { RefCell::new((Vec::new(), Vec::new())) };
 }
 
 /// Writes the im2col columns of output rows `y0..y1` of one image: row `kk = (ci·kh + ky)·kw + kx`
@@ -420,7 +424,18 @@ pub fn weight_grad(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
     weight_grad_direct(g, x, dy)
 }
 
-/// The gradient with respect to the weights as im2col GEMMs (any supported geometry).
+/// The gradient with respect to the weights as GEMMs on channel-last copies (any supported
+/// geometry; the reference the other weight-gradient kernels are tested against).
+///
+/// Per tile of output rows, the input rows it reads (with their zero padding) are copied once
+/// channel-last, `xp[r, c, ci]` over the padded width `W_p = W + 2·p_w`, and `dy`'s rows likewise,
+/// `dyt[q, co]` over the same pixel grid `q = y·W_p + x` with zeros in the columns
+/// `W_out ≤ x < W_p`. Tap `(ky, kx)` then reads `xp` at the fixed offset `ky·d_h·W_p + kx·d_w`
+/// from every `q`, so its weights are one GEMM over the pixels, `dW[:, :, ky, kx] += dytᵀ · xp`,
+/// with both operands contiguous along the channels the microkernel runs across (the kk-major
+/// im2col matrix left `gemm` a strided transpose to pack: 21–46% of the AVX-512 peak, issue
+/// 12). The columns past `W_out` pair wrapped input values with zeros in `dyt` (so an infinite
+/// input value there would give NaN, as it does in any column it reaches).
 ///
 /// # Shapes
 /// `x [N, C_in, H, W]`, `dy [N, C_out, H_out, W_out]` → `[C_out, C_in, kh, kw]`
@@ -428,42 +443,123 @@ pub fn weight_grad_direct(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f32>
     assert!(g.supported(), "conv2d kernel: unsupported geometry {g:?}");
     let (h_out, w_out) = g.out_hw();
     let hw_out = h_out * w_out;
+    let (h, w) = (g.height, g.width);
     let k = g.k();
-    assert_eq!(x.len(), g.batch * g.c_in * g.height * g.width, "conv2d: x");
+    let taps = g.kh * g.kw;
+    let [dh, dw] = g.dilation;
+    let [ph, pw] = g.padding;
+    let wp = w + 2 * pw;
+    assert_eq!(x.len(), g.batch * g.c_in * h * w, "conv2d: x");
     assert_eq!(dy.len(), g.batch * g.c_out * hw_out, "conv2d: dy");
-    ordered_tile_sum(&tiles(g, TILE_PX_WGRAD), g.c_out * k, |t| {
+    // The GEMM's `m` (the microkernel's vector side, contiguous in both the operand and the
+    // partial sums) is whichever channel count fills its widest panels better (AVX-512: 4
+    // vectors of 16 rows; the larger count on a tie). The partials are laid out
+    // `[tap][n][m]` and put in the weights' order at the end.
+    let fill = |m: usize| m as f64 / m.next_multiple_of(64) as f64;
+    let cin_is_m = (fill(g.c_in), g.c_in) > (fill(g.c_out), g.c_out);
+    let (m, n) = if cin_is_m {
+        (g.c_in, g.c_out)
+    } else {
+        (g.c_out, g.c_in)
+    };
+    let per_tap = g.c_in * g.c_out;
+    let sum = ordered_tile_sum(&tiles(g, TILE_PX_WGRAD), g.c_out * k, |t| {
         let mut acc = vec![0.0f32; g.c_out * k];
-        let pt = (t.y1 - t.y0) * w_out;
-        with_cols(g, x, t, |lhs, lhs_cs, lhs_rs| {
-            // SAFETY: dst(kk, co) = acc[co·K + kk] inside `acc` (owned by this job);
-            // lhs(kk, p) is the transpose of the forward's lhs(p, kk), inside the same
-            // memory; rhs(p, co) = dy[(n·C_out + co)·HW_out + y0·W_out + p] inside `dy`.
-            unsafe {
-                gemm::gemm(
-                    k,
-                    g.c_out,
-                    pt,
-                    acc.as_mut_ptr(),
-                    k as isize,
-                    1,
-                    true,
-                    lhs,
-                    lhs_rs,
-                    lhs_cs,
-                    dy[t.n * g.c_out * hw_out + t.y0 * w_out..].as_ptr(),
-                    hw_out as isize,
-                    1,
-                    1.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    Parallelism::None,
-                );
+        let rows = t.y1 - t.y0;
+        let rows_in = rows + (g.kh - 1) * dh;
+        let q = (rows - 1) * wp + w_out;
+        let x_n = &x[t.n * g.c_in * h * w..(t.n + 1) * g.c_in * h * w];
+        let dy_n = &dy[t.n * g.c_out * hw_out..(t.n + 1) * g.c_out * hw_out];
+        WGRAD_BUFS.with(|bufs| {
+            let (xp, dyt) = &mut *bufs.borrow_mut();
+            xp.resize(rows_in * wp * g.c_in, 0.0);
+            dyt.resize(rows * wp * g.c_out, 0.0);
+            for r in 0..rows_in {
+                let row = &mut xp[r * wp * g.c_in..(r + 1) * wp * g.c_in];
+                // Padded row `t.y0 + r` is input row `t.y0 + r − p_h`.
+                let iy = (t.y0 + r).wrapping_sub(ph);
+                if iy >= h {
+                    row.fill(0.0);
+                    continue;
+                }
+                row[..pw * g.c_in].fill(0.0);
+                row[(pw + w) * g.c_in..].fill(0.0);
+                to_channels_last(x_n, g.c_in, h * w, iy * w, w, &mut row[pw * g.c_in..]);
+            }
+            for r in 0..rows {
+                let row = &mut dyt[r * wp * g.c_out..(r + 1) * wp * g.c_out];
+                row[w_out * g.c_out..].fill(0.0);
+                let start = (t.y0 + r) * w_out;
+                to_channels_last(dy_n, g.c_out, hw_out, start, w_out, row);
+            }
+            for ky in 0..g.kh {
+                for kx in 0..g.kw {
+                    let tap = ky * g.kw + kx;
+                    let xs = xp[(ky * dh * wp + kx * dw) * g.c_in..].as_ptr();
+                    let (lhs, rhs) = if cin_is_m {
+                        (xs, dyt.as_ptr())
+                    } else {
+                        (dyt.as_ptr(), xs)
+                    };
+                    // SAFETY: dst(i, j) = acc[tap·C_in·C_out + j·m + i] inside `acc` (owned
+                    // by this job); lhs(i, q) = lhs[q·m + i] and rhs(q, j) = rhs[q·n + j],
+                    // where dyt(q, co) = dyt[q·C_out + co] and xp(q, ci) = xs[q·C_in + ci]
+                    // for q < Q: (Q − 1 + ky·d_h·W_p + kx·d_w + 1)·C_in ≤ rows_in·W_p·C_in,
+                    // since W_out + (kw − 1)·d_w = W_p.
+                    unsafe {
+                        #[rustfmt::skip]
+                        gemm::gemm(
+                            m, n, q,
+                            acc.as_mut_ptr().add(tap * per_tap), m as isize, 1, true,
+                            lhs, m as isize, 1,
+                            rhs, 1, n as isize,
+                            1.0, 1.0, false, false, false, Parallelism::None,
+                        );
+                    }
+                }
             }
         });
         acc
-    })
+    });
+    // [tap][n][m] → [C_out, C_in, kh, kw]
+    let mut dw_out = vec![0.0f32; g.c_out * k];
+    for tap in 0..taps {
+        for co in 0..g.c_out {
+            for ci in 0..g.c_in {
+                let (i, j) = if cin_is_m { (ci, co) } else { (co, ci) };
+                dw_out[(co * g.c_in + ci) * taps + tap] = sum[tap * per_tap + j * m + i];
+            }
+        }
+    }
+    dw_out
+}
+
+/// Copies `len` consecutive pixels from `start` of each of `channels` planes `plane_len`
+/// apart, channel-last: `dst[p·channels + c] = src[c·plane_len + start + p]`, in blocks of 16
+/// pixels (one cache line of each plane, the block's output within L1).
+///
+/// # Shapes
+/// `src [channels, plane_len]` → `dst [len, channels]` (its first `len·channels` values)
+fn to_channels_last(
+    src: &[f32],
+    channels: usize,
+    plane_len: usize,
+    start: usize,
+    len: usize,
+    dst: &mut [f32],
+) {
+    const BLOCK: usize = 16;
+    let dst = &mut dst[..len * channels];
+    for p0 in (0..len).step_by(BLOCK) {
+        let p1 = (p0 + BLOCK).min(len);
+        let out = &mut dst[p0 * channels..p1 * channels];
+        for c in 0..channels {
+            let from = c * plane_len + start;
+            for (i, &v) in src[from + p0..from + p1].iter().enumerate() {
+                out[i * channels + c] = v;
+            }
+        }
+    }
 }
 
 /// `Σ_t partial(t)` over `all` (each `len` floats): computed in parallel a group of tiles at
@@ -634,6 +730,10 @@ mod tests {
             (1, 6, 2, 7, 9, 1, 1, 0),
             (1, 3, 7, 31, 45, 3, 1, 1),
             (1, 2, 3, 8, 8, 3, 2, 1),
+            // More input than output channels (the weight gradient's GEMM then runs along
+            // the input channels), dilated, odd width.
+            (2, 19, 5, 11, 14, 3, 2, 2),
+            (1, 17, 3, 6, 5, 1, 1, 0),
         ];
         for (i, &(batch, c_in, c_out, height, width, k, d, p)) in cases.iter().enumerate() {
             let g = Conv2dGeometry {

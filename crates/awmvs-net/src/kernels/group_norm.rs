@@ -93,12 +93,90 @@ simd_fn! {
     }
 }
 
-/// Mean and `1/sqrt(var + eps)` of one group's values (population variance; two passes, the
-/// second about the mean).
+/// `d` where the forward's ReLU (`v·scale + shift > 0`) let the value through, else 0.
+#[inline(always)]
+fn unclipped(d: f32, v: f32, scale: f32, shift: f32, relu: bool) -> f32 {
+    if relu && v * scale + shift <= 0.0 {
+        0.0
+    } else {
+        d
+    }
+}
+
+simd_fn! {
+    /// One channel's `(Σ d·x̂, Σ d)`, `x̂ = (v − mean)·rstd`, `d` the unclipped `dy`: eight f32
+    /// lanes over blocks of 256 values, the blocks added up in f64.
+    fn channel_sums(
+        xc: &[f32],
+        dyc: &[f32],
+        mean: f32,
+        rstd: f32,
+        scale: f32,
+        shift: f32,
+        relu: bool,
+    ) -> (f64, f64) {
+        let (mut s1, mut s2) = (0.0f64, 0.0f64);
+        for (xb, db) in xc.chunks(256).zip(dyc.chunks(256)) {
+            let (mut a, mut b) = ([0.0f32; 8], [0.0f32; 8]);
+            let mut xl = xb.chunks_exact(8);
+            let mut dl = db.chunks_exact(8);
+            for (xv, dv) in (&mut xl).zip(&mut dl) {
+                for l in 0..8 {
+                    let d = unclipped(dv[l], xv[l], scale, shift, relu);
+                    a[l] += d * ((xv[l] - mean) * rstd);
+                    b[l] += d;
+                }
+            }
+            for (&v, &d) in xl.remainder().iter().zip(dl.remainder()) {
+                let d = unclipped(d, v, scale, shift, relu);
+                a[0] += d * ((v - mean) * rstd);
+                b[0] += d;
+            }
+            s1 += a.iter().map(|&x| x as f64).sum::<f64>();
+            s2 += b.iter().map(|&x| x as f64).sum::<f64>();
+        }
+        (s1, s2)
+    }
+}
+
+/// One channel's constants for [`input_grad_row`].
+#[derive(Clone, Copy)]
+struct InputGradRow {
+    mean: f32,
+    rstd: f32,
+    gamma: f32,
+    /// The forward's affine `v·scale + shift` (for the ReLU mask).
+    scale: f32,
+    shift: f32,
+    /// The group's means of `dx̂` and `dx̂·x̂`.
+    m1: f32,
+    m2: f32,
+}
+
+simd_fn! {
+    /// `dx = rstd·(d·gamma − m1 − x̂·m2)` over one channel.
+    fn input_grad_row(dxc: &mut [f32], xc: &[f32], dyc: &[f32], c: InputGradRow, relu: bool) {
+        for ((o, &v), &d) in dxc.iter_mut().zip(xc).zip(dyc) {
+            let d = unclipped(d, v, c.scale, c.shift, relu);
+            let xh = (v - c.mean) * c.rstd;
+            *o = c.rstd * (d * c.gamma - c.m1 - xh * c.m2);
+        }
+    }
+}
+
+/// Mean and `1/sqrt(var + eps)` of one group (population variance). One pass of sums about
+/// a shift, the mean of the first 256 values; a second pass about the mean where that shift
+/// lies more than one standard deviation off it (where `E[d]²` would cancel much of `E[d²]`).
 fn stats(values: &[f32], epsilon: f64) -> (f64, f64) {
     let n = values.len() as f64;
-    let mean = shifted_sums(values, 0.0).0 / n;
-    let (d1, d2) = shifted_sums(values, mean as f32);
+    let head = &values[..values.len().min(256)];
+    let shift = (shifted_sums(head, 0.0).0 / head.len() as f64) as f32;
+    let (mut d1, mut d2) = shifted_sums(values, shift);
+    let mut mean = shift as f64 + d1 / n;
+    if (d1 / n) * (d1 / n) > d2 / n - (d1 / n) * (d1 / n) {
+        (d1, d2) = shifted_sums(values, mean as f32);
+        mean = mean as f32 as f64 + d1 / n;
+    }
     let var = (d2 / n - (d1 / n) * (d1 / n)).max(0.0);
     (mean, 1.0 / (var + epsilon).sqrt())
 }
@@ -152,45 +230,50 @@ pub fn backward(
         .enumerate()
         .map(|(ng, ((dxg, xg), dyg))| {
             let (mean, rstd) = stats(xg, g.epsilon);
+            let (mean, rstd) = (mean as f32, rstd as f32);
             let c0 = (ng % g.groups) * cpg;
-            let mut per_channel = Vec::with_capacity(cpg);
-            // Sums over the group of dx̂ = dy_eff·gamma and dx̂·x̂.
-            let (mut s1, mut s2) = (0.0f64, 0.0f64);
-            for (k, (xc, dyc)) in xg.chunks(g.pixels).zip(dyg.chunks(g.pixels)).enumerate() {
-                let (gm, bt) = (gamma[c0 + k] as f64, beta[c0 + k] as f64);
-                let (mut dgm, mut dbt) = (0.0f64, 0.0f64);
-                for (&v, &d) in xc.iter().zip(dyc) {
-                    let xh = (v as f64 - mean) * rstd;
-                    let d = if g.relu && gm * xh + bt <= 0.0 {
-                        0.0
-                    } else {
-                        d as f64
-                    };
-                    dgm += d * xh;
-                    dbt += d;
-                    s1 += d * gm;
-                    s2 += d * gm * xh;
-                }
-                per_channel.push((dgm, dbt));
-            }
+            // The forward's affine per channel, whose ReLU mask the gradient takes.
+            let affine_of = |k: usize| {
+                let scale = gamma[c0 + k] * rstd;
+                (scale, beta[c0 + k] - mean * scale)
+            };
+            // Per channel (Σ d·x̂, Σ d) over the unclipped pixels: dgamma, dbeta, and
+            // through gamma the group's sums of dx̂ = d·gamma and dx̂·x̂.
+            let per_channel: Vec<(f64, f64)> = xg
+                .chunks(g.pixels)
+                .zip(dyg.chunks(g.pixels))
+                .enumerate()
+                .map(|(k, (xc, dyc))| {
+                    let (scale, shift) = affine_of(k);
+                    channel_sums(xc, dyc, mean, rstd, scale, shift, g.relu)
+                })
+                .collect();
             let n = len as f64;
-            let (m1, m2) = (s1 / n, s2 / n);
+            let (s1, s2) = per_channel.iter().enumerate().fold(
+                (0.0f64, 0.0f64),
+                |(s1, s2), (k, &(dgm, dbt))| {
+                    let gm = gamma[c0 + k] as f64;
+                    (s1 + gm * dbt, s2 + gm * dgm)
+                },
+            );
+            let (m1, m2) = ((s1 / n) as f32, (s2 / n) as f32);
             for (k, ((dxc, xc), dyc)) in dxg
                 .chunks_mut(g.pixels)
                 .zip(xg.chunks(g.pixels))
                 .zip(dyg.chunks(g.pixels))
                 .enumerate()
             {
-                let (gm, bt) = (gamma[c0 + k] as f64, beta[c0 + k] as f64);
-                for ((o, &v), &d) in dxc.iter_mut().zip(xc).zip(dyc) {
-                    let xh = (v as f64 - mean) * rstd;
-                    let d = if g.relu && gm * xh + bt <= 0.0 {
-                        0.0
-                    } else {
-                        d as f64
-                    };
-                    *o = (rstd * (d * gm - m1 - xh * m2)) as f32;
-                }
+                let (scale, shift) = affine_of(k);
+                let row = InputGradRow {
+                    mean,
+                    rstd,
+                    gamma: gamma[c0 + k],
+                    scale,
+                    shift,
+                    m1,
+                    m2,
+                };
+                input_grad_row(dxc, xc, dyc, row, g.relu);
             }
             (ng, per_channel)
         })
@@ -214,6 +297,42 @@ mod tests {
 
     fn values(len: usize, seed: u32) -> Vec<f32> {
         crate::kernels::test_values(len, seed, 5, -1.0, 1.0)
+    }
+
+    /// `(mean, 1/sqrt(var + eps))` in f64, two passes: the definition.
+    fn reference_stats(v: &[f32], epsilon: f64) -> (f64, f64) {
+        let n = v.len() as f64;
+        let mean = v.iter().map(|&x| x as f64).sum::<f64>() / n;
+        let var = v.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / n;
+        (mean, 1.0 / (var + epsilon).sqrt())
+    }
+
+    #[test]
+    fn statistics_match_two_passes_in_f64() {
+        let t = crate::kernels::test_values;
+        // Far from zero with the shift (the first 256 values' mean) near the mean: one pass.
+        let near = t(5000, 3, 5, 99.0, 101.0);
+        // 300 values near 0 before 3,000 near 1,000: the shift lies about three standard
+        // deviations off the mean, so the second pass runs.
+        let mut far = t(300, 1, 5, -1.0, 1.0);
+        far.extend(t(3000, 2, 5, 999.0, 1001.0));
+        // Fewer values than the shift's sample, and a constant group (variance 0).
+        let few = t(37, 4, 5, -3.0, 2.0);
+        let constant = vec![7.25f32; 600];
+        for (name, v) in [
+            ("near", near),
+            ("far", far),
+            ("few", few),
+            ("constant", constant),
+        ] {
+            let (mean, rstd) = stats(&v, 1e-5);
+            let (m, r) = reference_stats(&v, 1e-5);
+            assert!(
+                (mean - m).abs() <= 1e-6 * m.abs().max(1.0),
+                "{name}: mean {mean} vs {m}"
+            );
+            assert!((rstd - r).abs() <= 1e-5 * r, "{name}: rstd {rstd} vs {r}");
+        }
     }
 
     #[test]
