@@ -251,7 +251,7 @@ pub fn measure_conv(case: &ConvCase, min_seconds: f64) -> Vec<ConvTiming> {
                 let r = match pass {
                     Pass::Forward => conv::forward_direct(&g, &x, &wt, Some(&b)),
                     Pass::InputGrad => conv::input_grad_direct(&g, &wt, &dy),
-                    Pass::WeightGrad => conv::weight_grad_direct(&g, &x, &dy),
+                    Pass::WeightGrad => conv::weight_grad_im2col(&g, &x, &dy),
                 };
                 std::hint::black_box(r);
             })

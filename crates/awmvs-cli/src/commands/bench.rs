@@ -75,8 +75,10 @@ enum BenchCommand {
     /// limits, max(GFLOP/s / peak, floor / time): a pass with little arithmetic per byte (a
     /// 1x1 conv to one channel) is bound by memory, not by the peak. "kernel" says which of ours
     /// ran: the im2col GEMM, Winograd F(2x2, 3x3) (3x3 undilated, >= 32 input and >= 16
-    /// output channels) or the narrow direct kernel (<= 8 output channels; weight gradients
-    /// <= 4). Where it is not im2col, "vs im2col" is the im2col kernel's time over its own;
+    /// output channels), the narrow direct kernel (<= 8 output channels; weight gradients
+    /// <= 4) or "chlast", the weight gradient's GEMMs per tap on channel-last rows (>= 16
+    /// channels on a side). Where it is not im2col, "vs im2col" is the im2col kernel's time
+    /// over its own;
     /// Winograd's GFLOP/s still count the direct convolution's multiplies, so they can exceed
     /// the peak. AWMVS_WINOGRAD=0 and AWMVS_NARROW=0 switch those kernels off.
     #[command(verbatim_doc_comment)]

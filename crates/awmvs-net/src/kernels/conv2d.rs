@@ -344,8 +344,11 @@ pub fn input_grad_direct(g: &Conv2dGeometry, weight: &[f32], dy: &[f32]) -> Vec<
 /// Which kernel runs a pass (`awmvs bench kernels` reports it).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub enum ConvKernel {
-    /// The im2col GEMM ([`forward_direct`], [`weight_grad_direct`]).
+    /// The im2col GEMM ([`forward_direct`], [`weight_grad_im2col`]).
     Im2col,
+    /// The weight gradient's GEMMs on channel-last rows ([`weight_grad_direct`] where a
+    /// channel count reaches 16).
+    ChannelsLast,
     /// Winograd F(2x2, 3x3) ([`super::winograd`]).
     Winograd,
     /// The direct kernel for few output channels ([`super::narrow`]).
@@ -356,6 +359,7 @@ impl ConvKernel {
     pub fn name(self) -> &'static str {
         match self {
             ConvKernel::Im2col => "im2col",
+            ConvKernel::ChannelsLast => "chlast",
             ConvKernel::Winograd => "winograd",
             ConvKernel::Narrow => "narrow",
         }
@@ -380,6 +384,8 @@ pub fn pass_kernels(g: &Conv2dGeometry) -> [ConvKernel; 3] {
     }
     let weight_grad = if narrow::enabled() && narrow::applies_weight_grad(g) {
         ConvKernel::Narrow
+    } else if uses_channels_last(g) {
+        ConvKernel::ChannelsLast
     } else {
         ConvKernel::Im2col
     };
@@ -424,8 +430,76 @@ pub fn weight_grad(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
     weight_grad_direct(g, x, dy)
 }
 
-/// The gradient with respect to the weights as GEMMs on channel-last copies (any supported
-/// geometry; the reference the other weight-gradient kernels are tested against).
+/// The gradient with respect to the weights as GEMMs (any supported geometry; the reference
+/// the narrow kernel's weight gradient is tested against): [`weight_grad_channels_last`] where
+/// a channel count reaches 16, one microkernel vector (the DRENet, gate and ConvLSTM layers),
+/// [`weight_grad_im2col`] below that.
+///
+/// # Shapes
+/// `x [N, C_in, H, W]`, `dy [N, C_out, H_out, W_out]` → `[C_out, C_in, kh, kw]`
+pub fn weight_grad_direct(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
+    assert!(g.supported(), "conv2d kernel: unsupported geometry {g:?}");
+    if uses_channels_last(g) {
+        weight_grad_channels_last(g, x, dy)
+    } else {
+        weight_grad_im2col(g, x, dy)
+    }
+}
+
+/// Whether [`weight_grad_direct`] runs [`weight_grad_channels_last`].
+fn uses_channels_last(g: &Conv2dGeometry) -> bool {
+    g.c_in.max(g.c_out) >= 16
+}
+
+/// The weight gradient as one im2col GEMM per tile, `dWᵀ[K, C_out] += cols · dy_tileᵀ`: both
+/// operands run along the pixels, which `gemm` takes with its dot-product kernels where the
+/// channel pairs are few (under 16 channels each way; [`weight_grad_channels_last`] otherwise).
+///
+/// # Shapes
+/// `x [N, C_in, H, W]`, `dy [N, C_out, H_out, W_out]` → `[C_out, C_in, kh, kw]`
+pub fn weight_grad_im2col(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
+    assert!(g.supported(), "conv2d kernel: unsupported geometry {g:?}");
+    let (h_out, w_out) = g.out_hw();
+    let hw_out = h_out * w_out;
+    let k = g.k();
+    assert_eq!(x.len(), g.batch * g.c_in * g.height * g.width, "conv2d: x");
+    assert_eq!(dy.len(), g.batch * g.c_out * hw_out, "conv2d: dy");
+    ordered_tile_sum(&tiles(g, TILE_PX_WGRAD), g.c_out * k, |t| {
+        let mut acc = vec![0.0f32; g.c_out * k];
+        let pt = (t.y1 - t.y0) * w_out;
+        with_cols(g, x, t, |lhs, lhs_cs, lhs_rs| {
+            // SAFETY: dst(kk, co) = acc[co·K + kk] inside `acc` (owned by this job);
+            // lhs(kk, p) is the transpose of the forward's lhs(p, kk), inside the same
+            // memory; rhs(p, co) = dy[(n·C_out + co)·HW_out + y0·W_out + p] inside `dy`.
+            unsafe {
+                gemm::gemm(
+                    k,
+                    g.c_out,
+                    pt,
+                    acc.as_mut_ptr(),
+                    k as isize,
+                    1,
+                    true,
+                    lhs,
+                    lhs_rs,
+                    lhs_cs,
+                    dy[t.n * g.c_out * hw_out + t.y0 * w_out..].as_ptr(),
+                    hw_out as isize,
+                    1,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    Parallelism::None,
+                );
+            }
+        });
+        acc
+    })
+}
+
+/// The weight gradient as GEMMs on channel-last copies.
 ///
 /// Per tile of output rows, the input rows it reads (with their zero padding) are copied once
 /// channel-last, `xp[r, c, ci]` over the padded width `W_p = W + 2·p_w`, and `dy`'s rows likewise,
@@ -439,8 +513,7 @@ pub fn weight_grad(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
 ///
 /// # Shapes
 /// `x [N, C_in, H, W]`, `dy [N, C_out, H_out, W_out]` → `[C_out, C_in, kh, kw]`
-pub fn weight_grad_direct(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
-    assert!(g.supported(), "conv2d kernel: unsupported geometry {g:?}");
+fn weight_grad_channels_last(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f32> {
     let (h_out, w_out) = g.out_hw();
     let hw_out = h_out * w_out;
     let (h, w) = (g.height, g.width);
@@ -452,11 +525,15 @@ pub fn weight_grad_direct(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f32>
     assert_eq!(x.len(), g.batch * g.c_in * h * w, "conv2d: x");
     assert_eq!(dy.len(), g.batch * g.c_out * hw_out, "conv2d: dy");
     // The GEMM's `m` (the microkernel's vector side, contiguous in both the operand and the
-    // partial sums) is whichever channel count fills its widest panels better (AVX-512: 4
-    // vectors of 16 rows; the larger count on a tie). The partials are laid out
-    // `[tap][n][m]` and put in the weights' order at the end.
-    let fill = |m: usize| m as f64 / m.next_multiple_of(64) as f64;
-    let cin_is_m = (fill(g.c_in), g.c_in) > (fill(g.c_out), g.c_out);
+    // partial sums): a channel count of at least 16, preferably a multiple of 16 (else `gemm`
+    // repacks that operand into zero-padded panels), then the one that fills the widest
+    // panels better (AVX-512: 4 vectors of 16 rows), then the larger. The partials are laid
+    // out `[tap][n][m]` and put in the weights' order at the end.
+    let score = |m: usize| {
+        let fill = m as f64 / m.next_multiple_of(64) as f64;
+        (m >= 16, m.is_multiple_of(16), fill, m)
+    };
+    let cin_is_m = score(g.c_in) > score(g.c_out);
     let (m, n) = if cin_is_m {
         (g.c_in, g.c_out)
     } else {
@@ -734,6 +811,7 @@ mod tests {
             // the input channels), dilated, odd width.
             (2, 19, 5, 11, 14, 3, 2, 2),
             (1, 17, 3, 6, 5, 1, 1, 0),
+            (1, 5, 16, 9, 13, 3, 1, 1),
         ];
         for (i, &(batch, c_in, c_out, height, width, k, d, p)) in cases.iter().enumerate() {
             let g = Conv2dGeometry {
@@ -768,6 +846,11 @@ mod tests {
             close(&weight_grad(&g, &x, &dy), &dw_ref, &format!("case {i} dW"));
             close(
                 &weight_grad_direct(&g, &x, &dy),
+                &dw_ref,
+                &format!("case {i} dW, direct"),
+            );
+            close(
+                &weight_grad_im2col(&g, &x, &dy),
                 &dw_ref,
                 &format!("case {i} dW, im2col"),
             );
