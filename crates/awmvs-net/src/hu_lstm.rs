@@ -4,8 +4,6 @@ use crate::convlstm::ConvLstmCell;
 use crate::layers::{DeconvGnRelu, conv2d};
 use burn::module::Module;
 use burn::nn::conv::Conv2d;
-use burn::tensor::module::max_pool2d;
-use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 
 /// `(input channels, state channels, downscale)` of the five cells.
@@ -83,7 +81,7 @@ impl HuLstm {
     /// # Shapes
     /// `x [B, 32, H, W]` → `(logit [B, 1, H, W], h4 [B, 8, H, W])`
     pub fn step(&self, x: Tensor<4>, state: &mut HuLstmState) -> (Tensor<4>, Tensor<4>) {
-        let pool = |t: Tensor<4>| max_pool2d(t, MaxPoolOptions::new([2, 2]));
+        let pool = crate::kernels::max_pool2x2;
         let h0 = self.cell(0, x, state);
         let h1 = self.cell(1, pool(h0.clone()), state);
         let h2 = self.cell(2, pool(h1.clone()), state);

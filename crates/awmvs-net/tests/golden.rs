@@ -821,6 +821,58 @@ fn deconv_kernel_matches_pytorch_and_burn_values_and_gradients() {
     }
 }
 
+/// Cases in `maxpool.safetensors`; the last has ties.
+const MAXPOOL_CASES: usize = 4;
+
+#[test]
+fn max_pool_kernel_matches_pytorch_and_burn_values_and_gradients() {
+    // The HU-LSTM's 2x2, stride-2 max pool (kernels/max_pool.rs), on a tape, under
+    // checkpointing and without one; odd sizes, and ties (the first maximum takes the
+    // gradient, as in PyTorch; burn's op is compared on the cases without ties).
+    let g = Golden::open("maxpool.safetensors");
+    for dev in [
+        Device::flex().autodiff(),
+        Device::flex().autodiff().gradient_checkpointing(),
+        Device::flex(),
+    ] {
+        for i in 0..MAXPOOL_CASES {
+            let key = |k: &str| format!("maxpool{i}.{k}");
+            if !dev.is_autodiff() {
+                let x: Tensor<4> = g.tensor(&key("x"), &dev);
+                check(&g, &key("out"), awmvs_net::kernels::max_pool2x2(x));
+                continue;
+            }
+            let dout: Tensor<4> = g.tensor(&key("dout"), &dev);
+            let run = |ours: bool| {
+                let x: Tensor<4> = g.tensor::<4>(&key("x"), &dev).require_grad();
+                let out = if ours {
+                    awmvs_net::kernels::max_pool2x2(x.clone())
+                } else {
+                    burn::tensor::module::max_pool2d(
+                        x.clone(),
+                        burn::tensor::ops::MaxPoolOptions::new([2, 2]),
+                    )
+                };
+                let grads = (out.clone() * dout.clone()).sum().backward();
+                (out.inner(), x.grad(&grads).expect("dx"))
+            };
+            let (out, dx) = run(true);
+            check(&g, &key("out"), out.clone());
+            check(&g, &key("dx"), dx.clone());
+            if i + 1 < MAXPOOL_CASES {
+                let (b_out, b_dx) = run(false);
+                for (what, a, b) in [
+                    ("out", to_vec(out).1, to_vec(b_out).1),
+                    ("dx", to_vec(dx).1, to_vec(b_dx).1),
+                ] {
+                    let e = max_rel_err(&format!("maxpool{i} {what} vs burn"), &a, &b);
+                    assert!(e <= TOL, "maxpool{i} {what}: ours vs burn {e:.3e}");
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn conv2d_kernel_runs_without_a_tape_and_under_checkpointing() {
     // The plain flex path (streaming inference) and the checkpointed tape give the same numbers.

@@ -1,5 +1,6 @@
-//! The burn backend extension that routes [`super::conv2d`] and
-//! [`super::grid_sample_bilinear_zeros`] to our kernels: a plain implementation on `Flex`
+//! The burn backend extension that routes [`super::conv2d`],
+//! [`super::grid_sample_bilinear_zeros`], the ConvLSTM gates, GroupNorm and
+//! [`super::max_pool2x2`] to our kernels: a plain implementation on `Flex`
 //! (inference, streaming) and one on `Autodiff<Flex, C>` that registers hand-written backward
 //! steps (training), keeping the inputs through burn's checkpointer like burn's own conv2d.
 
@@ -7,6 +8,7 @@ use super::conv2d::{self as conv, Conv2dGeometry};
 use super::grid_sample::{self as gs, GridSampleGeometry};
 use super::group_norm::{self as gn, GroupNormGeometry};
 use super::lstm_gates::{self as lstm, GateGeometry};
+use super::max_pool::{self as mp, MaxPoolGeometry};
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
 use burn::backend::autodiff::grads::Gradients;
@@ -62,6 +64,12 @@ pub trait AwmvsKernels: Backend {
         epsilon: f64,
         relu: bool,
     ) -> FloatTensor<Self>;
+
+    /// 2x2 max pooling with stride 2 (`floor` sizes).
+    ///
+    /// # Shapes
+    /// `x [N, C, H, W]` → `[N, C, ⌊H/2⌋, ⌊W/2⌋]`
+    fn awmvs_max_pool2x2(x: FloatTensor<Self>) -> FloatTensor<Self>;
 }
 
 /// The f32 values of a flex tensor in row-major order (copied only when not contiguous).
@@ -185,6 +193,25 @@ fn gn_forward(
     )
 }
 
+fn pool_geometry(x: &FlexTensor) -> MaxPoolGeometry {
+    let s = dims(x);
+    MaxPoolGeometry {
+        batch: s[0],
+        channels: s[1],
+        height: s[2],
+        width: s[3],
+    }
+}
+
+fn pool_forward(x: &FlexTensor) -> FlexTensor {
+    let g = pool_geometry(x);
+    let (ho, wo) = g.out_hw();
+    tensor(
+        mp::forward(&g, &values(x)),
+        vec![g.batch, g.channels, ho, wo],
+    )
+}
+
 impl AwmvsKernels for Flex {
     fn awmvs_conv2d(
         x: FlexTensor,
@@ -220,6 +247,34 @@ impl AwmvsKernels for Flex {
         relu: bool,
     ) -> FlexTensor {
         gn_forward(&x, &gamma, &beta, &gn_geometry(&x, groups, epsilon, relu))
+    }
+
+    fn awmvs_max_pool2x2(x: FlexTensor) -> FlexTensor {
+        pool_forward(&x)
+    }
+}
+
+/// The backward step of [`AwmvsKernels::awmvs_max_pool2x2`]: the input gradient.
+#[derive(Debug)]
+struct MaxPoolBackward;
+
+impl Backward<Flex, 1> for MaxPoolBackward {
+    /// The checkpointed input.
+    type State = NodeId;
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 1>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_x] = ops.parents;
+        let dy = grads.consume::<Flex>(&ops.node);
+        let x: FlexTensor = checkpointer.retrieve_node_output(ops.state);
+        if let Some(node) = node_x {
+            let dx = mp::backward(&pool_geometry(&x), &values(&x), &values(&dy));
+            grads.register::<Flex>(node.id, tensor(dx, dims(&x)));
+        }
     }
 }
 
@@ -483,6 +538,21 @@ impl<C: CheckpointStrategy> AwmvsKernels for Autodiff<Flex, C> {
                 beta.primitive(),
                 &g,
             )),
+        }
+    }
+
+    fn awmvs_max_pool2x2(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        match MaxPoolBackward
+            .prepare::<C>([x.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let x_id = prep.checkpoint(&x);
+                let out = pool_forward(x.primitive());
+                prep.finish(x_id, out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(pool_forward(x.primitive())),
         }
     }
 }

@@ -56,6 +56,7 @@ mod extension;
 pub mod grid_sample;
 pub mod group_norm;
 pub mod lstm_gates;
+pub mod max_pool;
 pub mod narrow;
 pub mod winograd;
 
@@ -64,7 +65,9 @@ use burn::nn::conv::{Conv2d, Conv3d};
 use burn::nn::{GroupNorm, PaddingConfig2d, PaddingConfig3d};
 use burn::tensor::activation::sigmoid;
 use burn::tensor::ops::ConvOptions;
-use burn::tensor::ops::{GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
+use burn::tensor::ops::{
+    GridSampleOptions, GridSamplePaddingMode, InterpolateMode, MaxPoolOptions,
+};
 use burn::tensor::{DType, Device, Tensor};
 pub use conv2d::Conv2dGeometry;
 pub use deconv::conv_transpose2d_x2;
@@ -272,6 +275,27 @@ pub fn grid_sample_bilinear_zeros(src: Tensor<4>, grid: Tensor<4>) -> Tensor<4> 
         .with_padding_mode(GridSamplePaddingMode::Zeros)
         .with_align_corners(true);
     src.grid_sample_2d(grid, options)
+}
+
+/// `max_pool2d(x, 2x2, stride 2)` (`floor` sizes) through our kernel on flex (f32), burn's op
+/// otherwise.
+///
+/// # Shapes
+/// `x [N, C, H, W]` → `[N, C, ⌊H/2⌋, ⌊W/2⌋]`
+pub fn max_pool2x2(x: Tensor<4>) -> Tensor<4> {
+    let [n, c, h, w] = x.dims();
+    let geometry = max_pool::MaxPoolGeometry {
+        batch: n,
+        channels: c,
+        height: h,
+        width: w,
+    };
+    if ours(&x.device()) && x.dtype() == DType::F32 && geometry.supported() {
+        return Tensor::from_dispatch(<Dispatch as AwmvsKernels>::awmvs_max_pool2x2(
+            x.into_dispatch(),
+        ));
+    }
+    burn::tensor::module::max_pool2d(x, MaxPoolOptions::new([2, 2]))
 }
 
 /// One ConvLSTM update from the cell's gate pre-activations: `c' = σ(f)·c + σ(i)·tanh(g)`,
