@@ -38,7 +38,7 @@ GRADIENT_PATTERNS = [
 ]
 # Our own kernels (awmvs_net::kernels), named by their file.
 OWN_KERNEL = re.compile(
-    r"awmvs_net::kernels::(conv2d|grid_sample|lstm_gates|group_norm|max_pool)::(?:backward::)?(forward|backward|input_grad|weight_grad|bias_grad|src_grad|grid_grad|cell_state_backward|cell_state|hidden_backward|hidden)\b"
+    r"awmvs_net::kernels::(conv2d|grid_sample|lstm_gates|group_norm|max_pool|cost_terms|plane_grid)::(?:backward::)?(forward|backward|input_grad|weight_grad|bias_grad|src_grad|grid_grad|cell_state_backward|cell_state|hidden_backward|hidden|sq_diff_backward|sq_diff|gate_scale_backward|gate_scale)\b"
 )
 # burn's module-level composites and ops (burn-tensor's `module` and `activation` functions, and
 # burn-nn modules built from tensor ops).

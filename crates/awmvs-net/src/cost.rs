@@ -23,10 +23,9 @@ pub enum CostMode {
 /// # Shapes
 /// `reference [B, C, H, W]`, `warped [B, C, H, W]` → `[B, C, H, W]`
 pub fn gated_term(gate: &GateNet, reference: Tensor<4>, warped: Tensor<4>) -> Tensor<4> {
-    let diff = warped - reference;
-    let sq = diff.clone() * diff;
+    let sq = crate::kernels::sq_diff(warped, reference);
     let weight = gate.forward(sq.clone());
-    sq * weight.add_scalar(1.0)
+    crate::kernels::gate_scale(sq, weight)
 }
 
 /// Sums the per-source contributions of one slice.

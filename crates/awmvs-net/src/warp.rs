@@ -142,6 +142,11 @@ impl WarpGeometry {
     /// # Shapes
     /// `depth [N]` → grid `[N, H, W, 2]` in `grid_sample`'s `align_corners = true` units
     pub fn grid(&self, depth: Tensor<1>) -> Tensor<4> {
+        if let Some(grid) =
+            crate::kernels::plane_grid(&self.a, &self.b, &depth, MIN_SOURCE_DEPTH, OUTSIDE)
+        {
+            return grid;
+        }
         let n = self.a.dims()[0];
         self.grid_at(depth.reshape([n, 1, 1, 1]))
     }

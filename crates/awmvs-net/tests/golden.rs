@@ -1167,3 +1167,136 @@ fn photometric_loss_matches_pytorch_values_and_gradients() {
         );
     }
 }
+
+/// Cases in `costterms.safetensors`: elementwise (`sqdiff`, `gatescale`) and grids.
+const COSTTERM_CASES: usize = 3;
+const PLANEGRID_CASES: usize = 2;
+
+/// The plane grid as burn's ops build it (the fallback in `warp::WarpGeometry`).
+fn plane_grid_burn(a: Tensor<4>, b: Tensor<4>, d: Tensor<1>) -> Tensor<4> {
+    let [n, h, w, _] = a.dims();
+    let p = a * d.reshape([n, 1, 1, 1]) + b;
+    let z = p.clone().narrow(3, 2, 1);
+    let behind = z.clone().lower_equal_elem(1e-6);
+    let xy = p.narrow(3, 0, 2) / z.clamp_min(1e-6);
+    xy.sub_scalar(1.0)
+        .mask_fill(behind.expand([n, h, w, 2]), -4.0)
+}
+
+#[test]
+fn cost_terms_and_plane_grid_match_pytorch_and_burn_values_and_gradients() {
+    // The gated cost's `(a − b)²` and `sq·(1 + w)` (kernels/cost_terms.rs) and the sweep's
+    // sampling grid (kernels/plane_grid.rs), on a tape, under checkpointing and without one;
+    // odd sizes, points behind the camera. Each is also compared with burn's own ops.
+    let g = Golden::open("costterms.safetensors");
+    let agree = |what: &str, a: Vec<f64>, b: Vec<f64>| {
+        let e = max_rel_err(&format!("{what} vs burn"), &a, &b);
+        assert!(e <= TOL, "{what}: ours vs burn {e:.3e}");
+    };
+    for dev in [
+        Device::flex().autodiff(),
+        Device::flex().autodiff().gradient_checkpointing(),
+        Device::flex(),
+    ] {
+        let tape = dev.is_autodiff();
+        for i in 0..COSTTERM_CASES {
+            let key = |k: &str| format!("sqdiff{i}.{k}");
+            let run = |ours: bool| {
+                let mut a: Tensor<4> = g.tensor(&key("a"), &dev);
+                let mut b: Tensor<4> = g.tensor(&key("b"), &dev);
+                if tape {
+                    (a, b) = (a.require_grad(), b.require_grad());
+                }
+                let out = if ours {
+                    awmvs_net::kernels::sq_diff(a.clone(), b.clone())
+                } else {
+                    let diff = a.clone() - b.clone();
+                    diff.clone() * diff
+                };
+                if !tape {
+                    return vec![to_vec(out).1];
+                }
+                let dout: Tensor<4> = g.tensor(&key("dout"), &dev);
+                let grads = (out.clone() * dout).sum().backward();
+                vec![
+                    to_vec(out.inner()).1,
+                    to_vec(a.grad(&grads).expect("da")).1,
+                    to_vec(b.grad(&grads).expect("db")).1,
+                ]
+            };
+            let (ours, burn) = (run(true), run(false));
+            for (k, (o, b)) in ["out", "da", "db"].iter().zip(ours.into_iter().zip(burn)) {
+                let e = max_rel_err(&key(k), &o, &g.values(&key(k)));
+                assert!(e <= TOL, "{}: {e:.3e}", key(k));
+                agree(&key(k), o, b);
+            }
+
+            let key = |k: &str| format!("gatescale{i}.{k}");
+            let run = |ours: bool| {
+                let mut sq: Tensor<4> = g.tensor(&key("sq"), &dev);
+                let mut w: Tensor<4> = g.tensor(&key("w"), &dev);
+                if tape {
+                    (sq, w) = (sq.require_grad(), w.require_grad());
+                }
+                let out = if ours {
+                    awmvs_net::kernels::gate_scale(sq.clone(), w.clone())
+                } else {
+                    sq.clone() * w.clone().add_scalar(1.0)
+                };
+                if !tape {
+                    return vec![to_vec(out).1];
+                }
+                let dout: Tensor<4> = g.tensor(&key("dout"), &dev);
+                let grads = (out.clone() * dout).sum().backward();
+                vec![
+                    to_vec(out.inner()).1,
+                    to_vec(sq.grad(&grads).expect("dsq")).1,
+                    to_vec(w.grad(&grads).expect("dw")).1,
+                ]
+            };
+            let (ours, burn) = (run(true), run(false));
+            for (k, (o, b)) in ["out", "dsq", "dw"].iter().zip(ours.into_iter().zip(burn)) {
+                let e = max_rel_err(&key(k), &o, &g.values(&key(k)));
+                assert!(e <= TOL, "{}: {e:.3e}", key(k));
+                agree(&key(k), o, b);
+            }
+        }
+        for i in 0..PLANEGRID_CASES {
+            let key = |k: &str| format!("planegrid{i}.{k}");
+            let run = |ours: bool| {
+                let mut a: Tensor<4> = g.tensor(&key("a"), &dev);
+                let mut b: Tensor<4> = g.tensor(&key("b"), &dev);
+                let mut d: Tensor<1> = g.tensor(&key("d"), &dev);
+                if tape {
+                    (a, b, d) = (a.require_grad(), b.require_grad(), d.require_grad());
+                }
+                let out = if ours {
+                    awmvs_net::kernels::plane_grid(&a, &b, &d, 1e-6, -4.0)
+                        .expect("the kernel applies on flex")
+                } else {
+                    plane_grid_burn(a.clone(), b.clone(), d.clone())
+                };
+                if !tape {
+                    return vec![to_vec(out).1];
+                }
+                let dout: Tensor<4> = g.tensor(&key("dout"), &dev);
+                let grads = (out.clone() * dout).sum().backward();
+                vec![
+                    to_vec(out.inner()).1,
+                    to_vec(a.grad(&grads).expect("da")).1,
+                    to_vec(b.grad(&grads).expect("db")).1,
+                    to_vec(d.grad(&grads).expect("dd")).1,
+                ]
+            };
+            let (ours, burn) = (run(true), run(false));
+            for (k, (o, b)) in ["out", "da", "db", "dd"]
+                .iter()
+                .zip(ours.into_iter().zip(burn))
+            {
+                let e = max_rel_err(&key(k), &o, &g.values(&key(k)));
+                assert!(e <= TOL, "{}: {e:.3e}", key(k));
+                agree(&key(k), o, b);
+            }
+        }
+    }
+}

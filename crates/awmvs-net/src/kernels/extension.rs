@@ -1,14 +1,17 @@
 //! The burn backend extension that routes [`super::conv2d`],
-//! [`super::grid_sample_bilinear_zeros`], the ConvLSTM gates, GroupNorm and
-//! [`super::max_pool2x2`] to our kernels: a plain implementation on `Flex`
+//! [`super::grid_sample_bilinear_zeros`], the ConvLSTM gates, GroupNorm,
+//! [`super::max_pool2x2`], the gated cost's arithmetic ([`super::sq_diff`],
+//! [`super::gate_scale`]) and the sweep's sampling grid ([`super::plane_grid`]) to our kernels: a plain implementation on `Flex`
 //! (inference, streaming) and one on `Autodiff<Flex, C>` that registers hand-written backward
 //! steps (training), keeping the inputs through burn's checkpointer like burn's own conv2d.
 
 use super::conv2d::{self as conv, Conv2dGeometry};
+use super::cost_terms::{self as ct, GateScaleGeometry};
 use super::grid_sample::{self as gs, GridSampleGeometry};
 use super::group_norm::{self as gn, GroupNormGeometry};
 use super::lstm_gates::{self as lstm, GateGeometry};
 use super::max_pool::{self as mp, MaxPoolGeometry};
+use super::plane_grid::{self as pg, PlaneGridGeometry};
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
 use burn::backend::autodiff::grads::Gradients;
@@ -70,6 +73,31 @@ pub trait AwmvsKernels: Backend {
     /// # Shapes
     /// `x [N, C, H, W]` → `[N, C, ⌊H/2⌋, ⌊W/2⌋]`
     fn awmvs_max_pool2x2(x: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    /// `(a − b)²` elementwise (the gated cost's squared difference).
+    ///
+    /// # Shapes
+    /// `a, b [N, C, H, W]` → `[N, C, H, W]`
+    fn awmvs_sq_diff(a: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    /// `sq · (1 + w)`, the gate's weight broadcast over the channels.
+    ///
+    /// # Shapes
+    /// `sq [N, C, H, W]`, `w [N, 1, H, W]` → `[N, C, H, W]`
+    fn awmvs_gate_scale(sq: FloatTensor<Self>, w: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    /// The plane sweep's sampling grid: `p = a·d + b`, `p_xy / max(p_z, min_depth) − 1`, or
+    /// `outside` where `p_z ≤ min_depth`.
+    ///
+    /// # Shapes
+    /// `a [N, H, W, 3]`, `b [N, 1, 1, 3]`, `depth [N]` → `[N, H, W, 2]`
+    fn awmvs_plane_grid(
+        a: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        depth: FloatTensor<Self>,
+        min_depth: f64,
+        outside: f64,
+    ) -> FloatTensor<Self>;
 }
 
 /// The f32 values of a flex tensor in row-major order (copied only when not contiguous).
@@ -212,6 +240,50 @@ fn pool_forward(x: &FlexTensor) -> FlexTensor {
     )
 }
 
+fn sq_diff_forward(a: &FlexTensor, b: &FlexTensor) -> FlexTensor {
+    tensor(ct::sq_diff(&values(a), &values(b)), dims(a))
+}
+
+fn gate_scale_geometry(sq: &FlexTensor) -> GateScaleGeometry {
+    let s = dims(sq);
+    GateScaleGeometry {
+        batch: s[0],
+        channels: s[1],
+        pixels: s[2..].iter().product(),
+    }
+}
+
+fn gate_scale_forward(sq: &FlexTensor, w: &FlexTensor) -> FlexTensor {
+    let g = gate_scale_geometry(sq);
+    tensor(ct::gate_scale(&g, &values(sq), &values(w)), dims(sq))
+}
+
+fn plane_grid_geometry(a: &FlexTensor, min_depth: f64, outside: f64) -> PlaneGridGeometry {
+    let s = dims(a);
+    PlaneGridGeometry {
+        pairs: s[0],
+        points: s[1..s.len() - 1].iter().product(),
+        min_depth: min_depth as f32,
+        outside: outside as f32,
+    }
+}
+
+fn plane_grid_forward(
+    a: &FlexTensor,
+    b: &FlexTensor,
+    depth: &FlexTensor,
+    g: &PlaneGridGeometry,
+) -> FlexTensor {
+    let mut shape = dims(a);
+    if let Some(last) = shape.last_mut() {
+        *last = 2;
+    }
+    tensor(
+        pg::forward(g, &values(a), &values(b), &values(depth)),
+        shape,
+    )
+}
+
 impl AwmvsKernels for Flex {
     fn awmvs_conv2d(
         x: FlexTensor,
@@ -251,6 +323,137 @@ impl AwmvsKernels for Flex {
 
     fn awmvs_max_pool2x2(x: FlexTensor) -> FlexTensor {
         pool_forward(&x)
+    }
+
+    fn awmvs_sq_diff(a: FlexTensor, b: FlexTensor) -> FlexTensor {
+        sq_diff_forward(&a, &b)
+    }
+
+    fn awmvs_gate_scale(sq: FlexTensor, w: FlexTensor) -> FlexTensor {
+        gate_scale_forward(&sq, &w)
+    }
+
+    fn awmvs_plane_grid(
+        a: FlexTensor,
+        b: FlexTensor,
+        depth: FlexTensor,
+        min_depth: f64,
+        outside: f64,
+    ) -> FlexTensor {
+        plane_grid_forward(&a, &b, &depth, &plane_grid_geometry(&a, min_depth, outside))
+    }
+}
+
+/// The backward step of [`AwmvsKernels::awmvs_sq_diff`]: the gradients of both operands.
+#[derive(Debug)]
+struct SqDiffBackward;
+
+impl Backward<Flex, 2> for SqDiffBackward {
+    /// The checkpointed operands.
+    type State = (NodeId, NodeId);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 2>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_a, node_b] = ops.parents;
+        let dy = grads.consume::<Flex>(&ops.node);
+        let a: FlexTensor = checkpointer.retrieve_node_output(ops.state.0);
+        let b: FlexTensor = checkpointer.retrieve_node_output(ops.state.1);
+        let (da, db) = ct::sq_diff_backward(&values(&a), &values(&b), &values(&dy));
+        if let Some(node) = node_a {
+            grads.register::<Flex>(node.id, tensor(da, dims(&a)));
+        }
+        if let Some(node) = node_b {
+            grads.register::<Flex>(node.id, tensor(db, dims(&b)));
+        }
+    }
+}
+
+/// The backward step of [`AwmvsKernels::awmvs_gate_scale`]: the gradients of `sq` and `w`.
+#[derive(Debug)]
+struct GateScaleBackward;
+
+impl Backward<Flex, 2> for GateScaleBackward {
+    /// The checkpointed `sq` and `w`.
+    type State = (NodeId, NodeId);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 2>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_sq, node_w] = ops.parents;
+        let dy = grads.consume::<Flex>(&ops.node);
+        let sq: FlexTensor = checkpointer.retrieve_node_output(ops.state.0);
+        let w: FlexTensor = checkpointer.retrieve_node_output(ops.state.1);
+        let g = gate_scale_geometry(&sq);
+        let (d_sq, d_w) = ct::gate_scale_backward(&g, &values(&sq), &values(&w), &values(&dy));
+        if let Some(node) = node_sq {
+            grads.register::<Flex>(node.id, tensor(d_sq, dims(&sq)));
+        }
+        if let Some(node) = node_w {
+            grads.register::<Flex>(node.id, tensor(d_w, dims(&w)));
+        }
+    }
+}
+
+/// The backward step of [`AwmvsKernels::awmvs_plane_grid`]: the gradients of `a`, `b` and
+/// the depths.
+#[derive(Debug)]
+struct PlaneGridBackward;
+
+impl Backward<Flex, 3> for PlaneGridBackward {
+    /// The checkpointed `a`, `b` and depths, and the geometry.
+    type State = (NodeId, NodeId, NodeId, PlaneGridGeometry);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let [node_a, node_b, node_d] = ops.parents;
+        let dy = grads.consume::<Flex>(&ops.node);
+        let (a_id, b_id, d_id, g) = ops.state;
+        let a: FlexTensor = checkpointer.retrieve_node_output(a_id);
+        let b: FlexTensor = checkpointer.retrieve_node_output(b_id);
+        let d: FlexTensor = checkpointer.retrieve_node_output(d_id);
+        let (da, db, dd) = pg::backward(&g, &values(&a), &values(&b), &values(&d), &values(&dy));
+        if let Some(node) = node_a {
+            grads.register::<Flex>(node.id, tensor(da, dims(&a)));
+        }
+        if let Some(node) = node_b {
+            grads.register::<Flex>(node.id, tensor(db, dims(&b)));
+        }
+        if let Some(node) = node_d {
+            grads.register::<Flex>(node.id, tensor(dd, dims(&d)));
+        }
+    }
+}
+
+/// The autodiff wrapper of the two-operand elementwise ops (`sq_diff`, `gate_scale`).
+fn binary_tracked<C: CheckpointStrategy, O: Backward<Flex, 2, State = (NodeId, NodeId)>>(
+    op: O,
+    x: FloatTensor<Autodiff<Flex, C>>,
+    y: FloatTensor<Autodiff<Flex, C>>,
+    run: fn(&FlexTensor, &FlexTensor) -> FlexTensor,
+) -> FloatTensor<Autodiff<Flex, C>> {
+    match op
+        .prepare::<C>([x.node(), y.node()])
+        .compute_bound()
+        .stateful()
+    {
+        OpsKind::Tracked(mut prep) => {
+            let x_id = prep.checkpoint(&x);
+            let y_id = prep.checkpoint(&y);
+            let out = run(x.primitive(), y.primitive());
+            prep.finish((x_id, y_id), out)
+        }
+        OpsKind::UnTracked(prep) => prep.finish(run(x.primitive(), y.primitive())),
     }
 }
 
@@ -553,6 +756,43 @@ impl<C: CheckpointStrategy> AwmvsKernels for Autodiff<Flex, C> {
                 prep.finish(x_id, out)
             }
             OpsKind::UnTracked(prep) => prep.finish(pool_forward(x.primitive())),
+        }
+    }
+
+    fn awmvs_sq_diff(a: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+        binary_tracked::<C, _>(SqDiffBackward, a, b, sq_diff_forward)
+    }
+
+    fn awmvs_gate_scale(sq: FloatTensor<Self>, w: FloatTensor<Self>) -> FloatTensor<Self> {
+        binary_tracked::<C, _>(GateScaleBackward, sq, w, gate_scale_forward)
+    }
+
+    fn awmvs_plane_grid(
+        a: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        depth: FloatTensor<Self>,
+        min_depth: f64,
+        outside: f64,
+    ) -> FloatTensor<Self> {
+        let g = plane_grid_geometry(a.primitive(), min_depth, outside);
+        match PlaneGridBackward
+            .prepare::<C>([a.node(), b.node(), depth.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let a_id = prep.checkpoint(&a);
+                let b_id = prep.checkpoint(&b);
+                let d_id = prep.checkpoint(&depth);
+                let out = plane_grid_forward(a.primitive(), b.primitive(), depth.primitive(), &g);
+                prep.finish((a_id, b_id, d_id, g), out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(plane_grid_forward(
+                a.primitive(),
+                b.primitive(),
+                depth.primitive(),
+                &g,
+            )),
         }
     }
 }

@@ -51,6 +51,7 @@ macro_rules! simd_fn {
 }
 
 pub mod conv2d;
+pub mod cost_terms;
 pub mod deconv;
 mod extension;
 pub mod grid_sample;
@@ -58,6 +59,7 @@ pub mod group_norm;
 pub mod lstm_gates;
 pub mod max_pool;
 pub mod narrow;
+pub mod plane_grid;
 pub mod winograd;
 
 use burn::backend::Dispatch;
@@ -296,6 +298,77 @@ pub fn max_pool2x2(x: Tensor<4>) -> Tensor<4> {
         ));
     }
     burn::tensor::module::max_pool2d(x, MaxPoolOptions::new([2, 2]))
+}
+
+/// The gated cost's per-source term from the squared difference and the gate's weight:
+/// `sq · (1 + w)`, the weight broadcast over the channels; our fused kernel on flex (f32),
+/// burn's ops otherwise.
+///
+/// # Shapes
+/// `sq [N, C, H, W]`, `w [N, 1, H, W]` → `[N, C, H, W]`
+pub fn gate_scale(sq: Tensor<4>, w: Tensor<4>) -> Tensor<4> {
+    let [n, _, h, wd] = sq.dims();
+    if ours(&sq.device())
+        && sq.dtype() == DType::F32
+        && w.dtype() == DType::F32
+        && w.dims() == [n, 1, h, wd]
+    {
+        return Tensor::from_dispatch(<Dispatch as AwmvsKernels>::awmvs_gate_scale(
+            sq.into_dispatch(),
+            w.into_dispatch(),
+        ));
+    }
+    sq * w.add_scalar(1.0)
+}
+
+/// `(a − b)²` elementwise; our fused kernel on flex (f32), burn's ops otherwise.
+///
+/// # Shapes
+/// `a, b [N, C, H, W]` (equal) → `[N, C, H, W]`
+pub fn sq_diff(a: Tensor<4>, b: Tensor<4>) -> Tensor<4> {
+    if ours(&a.device())
+        && a.dtype() == DType::F32
+        && b.dtype() == DType::F32
+        && a.dims() == b.dims()
+    {
+        return Tensor::from_dispatch(<Dispatch as AwmvsKernels>::awmvs_sq_diff(
+            a.into_dispatch(),
+            b.into_dispatch(),
+        ));
+    }
+    let diff = a - b;
+    diff.clone() * diff
+}
+
+/// The plane sweep's sampling grid of `N` camera pairs, each at its own depth:
+/// `p = a·d + b`, grid `= p_xy / max(p_z, min_depth) − 1`, or `outside` where
+/// `p_z ≤ min_depth`, in one pass of our kernel on flex (f32); `None` elsewhere (the caller
+/// runs burn's ops: `warp::WarpGeometry`).
+///
+/// # Shapes
+/// `a [N, H, W, 3]`, `b [N, 1, 1, 3]`, `depth [N]` → `[N, H, W, 2]`
+pub fn plane_grid(
+    a: &Tensor<4>,
+    b: &Tensor<4>,
+    depth: &Tensor<1>,
+    min_depth: f64,
+    outside: f32,
+) -> Option<Tensor<4>> {
+    let [n, _, _, three] = a.dims();
+    let applies = ours(&a.device())
+        && [a.dtype(), b.dtype(), depth.dtype()] == [DType::F32; 3]
+        && three == 3
+        && b.dims() == [n, 1, 1, 3]
+        && depth.dims() == [n];
+    applies.then(|| {
+        Tensor::from_dispatch(<Dispatch as AwmvsKernels>::awmvs_plane_grid(
+            a.clone().into_dispatch(),
+            b.clone().into_dispatch(),
+            depth.clone().into_dispatch(),
+            min_depth,
+            f64::from(outside),
+        ))
+    })
 }
 
 /// One ConvLSTM update from the cell's gate pre-activations: `c' = σ(f)·c + σ(i)·tanh(g)`,
