@@ -612,12 +612,16 @@ fn weight_grad_channels_last(g: &Conv2dGeometry, x: &[f32], dy: &[f32]) -> Vec<f
 }
 
 /// Copies `len` consecutive pixels from `start` of each of `channels` planes `plane_len`
-/// apart, channel-last: `dst[p·channels + c] = src[c·plane_len + start + p]`, in blocks of 16
-/// pixels (one cache line of each plane, the block's output within L1).
+/// apart, channel-last: `dst[p·channels + c] = src[c·plane_len + start + p]`. Where the CPU
+/// has AVX2 (checked at run time), blocks of 8 channels by 8 pixels are transposed in
+/// registers; the rest (and CPUs without AVX2) go through [`to_channels_last_scalar`].
 ///
 /// # Shapes
 /// `src [channels, plane_len]` → `dst [len, channels]` (its first `len·channels` values)
-fn to_channels_last(
+///
+/// # Panics
+/// When `src` or `dst` is too short.
+pub(super) fn to_channels_last(
     src: &[f32],
     channels: usize,
     plane_len: usize,
@@ -625,15 +629,114 @@ fn to_channels_last(
     len: usize,
     dst: &mut [f32],
 ) {
-    const BLOCK: usize = 16;
+    if channels == 0 || len == 0 {
+        return;
+    }
     let dst = &mut dst[..len * channels];
-    for p0 in (0..len).step_by(BLOCK) {
-        let p1 = (p0 + BLOCK).min(len);
-        let out = &mut dst[p0 * channels..p1 * channels];
-        for c in 0..channels {
+    assert!(
+        (channels - 1) * plane_len + start + len <= src.len(),
+        "to_channels_last: src"
+    );
+    let (mut c8, mut p8) = (0, 0);
+    #[cfg(target_arch = "x86_64")]
+    if channels >= 8 && len >= 8 && std::arch::is_x86_feature_detected!("avx2") {
+        (c8, p8) = (channels / 8 * 8, len / 8 * 8);
+        // SAFETY: the CPU has AVX2 (just checked); the reads stay inside `src` (the assert
+        // above: channel `c < c8 ≤ channels`, pixel `p < p8 ≤ len`) and the writes inside `dst`.
+        unsafe { transpose_blocks_avx2(src, channels, plane_len, start, c8, p8, dst) };
+    }
+    // What the blocks left: the last `channels − c8` channels of every pixel, and the pixels
+    // from `p8` of the first `c8` channels.
+    to_channels_last_scalar(
+        src,
+        channels,
+        plane_len,
+        start,
+        [c8, channels],
+        [0, len],
+        dst,
+    );
+    to_channels_last_scalar(src, channels, plane_len, start, [0, c8], [p8, len], dst);
+}
+
+/// [`to_channels_last`] for channels `cs[0]..cs[1]` and pixels `ps[0]..ps[1]`, in blocks of 16
+/// pixels (one cache line of each plane, the block's output within L1).
+fn to_channels_last_scalar(
+    src: &[f32],
+    channels: usize,
+    plane_len: usize,
+    start: usize,
+    cs: [usize; 2],
+    ps: [usize; 2],
+    dst: &mut [f32],
+) {
+    const BLOCK: usize = 16;
+    for p0 in (ps[0]..ps[1]).step_by(BLOCK) {
+        let p1 = (p0 + BLOCK).min(ps[1]);
+        for c in cs[0]..cs[1] {
             let from = c * plane_len + start;
             for (i, &v) in src[from + p0..from + p1].iter().enumerate() {
-                out[i * channels + c] = v;
+                dst[(p0 + i) * channels + c] = v;
+            }
+        }
+    }
+}
+
+/// The 8x8 blocks of [`to_channels_last`]: channels `0..c8`, pixels `0..p8` (multiples of 8),
+/// a block of pixels at a time (so that `dst` is written row after row).
+///
+/// # Safety
+/// The CPU must have AVX2; `src` must hold `src[c·plane_len + start + p]` for `c < c8`,
+/// `p < p8`, and `dst` `p8·channels` values, with `c8 ≤ channels`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn transpose_blocks_avx2(
+    src: &[f32],
+    channels: usize,
+    plane_len: usize,
+    start: usize,
+    c8: usize,
+    p8: usize,
+    dst: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    let (s, d) = (src.as_ptr(), dst.as_mut_ptr());
+    for p0 in (0..p8).step_by(8) {
+        for c0 in (0..c8).step_by(8) {
+            // SAFETY (all loads and stores): inside `src` and `dst` by the caller's contract.
+            unsafe {
+                let r = |i: usize| _mm256_loadu_ps(s.add((c0 + i) * plane_len + start + p0));
+                let (r0, r1, r2, r3) = (r(0), r(1), r(2), r(3));
+                let (r4, r5, r6, r7) = (r(4), r(5), r(6), r(7));
+                let t0 = _mm256_unpacklo_ps(r0, r1);
+                let t1 = _mm256_unpackhi_ps(r0, r1);
+                let t2 = _mm256_unpacklo_ps(r2, r3);
+                let t3 = _mm256_unpackhi_ps(r2, r3);
+                let t4 = _mm256_unpacklo_ps(r4, r5);
+                let t5 = _mm256_unpackhi_ps(r4, r5);
+                let t6 = _mm256_unpacklo_ps(r6, r7);
+                let t7 = _mm256_unpackhi_ps(r6, r7);
+                let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+                let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+                let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+                let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+                let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+                let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+                let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+                let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+                let out = [
+                    _mm256_permute2f128_ps::<0x20>(u0, u4),
+                    _mm256_permute2f128_ps::<0x20>(u1, u5),
+                    _mm256_permute2f128_ps::<0x20>(u2, u6),
+                    _mm256_permute2f128_ps::<0x20>(u3, u7),
+                    _mm256_permute2f128_ps::<0x31>(u0, u4),
+                    _mm256_permute2f128_ps::<0x31>(u1, u5),
+                    _mm256_permute2f128_ps::<0x31>(u2, u6),
+                    _mm256_permute2f128_ps::<0x31>(u3, u7),
+                ];
+                for (j, v) in out.into_iter().enumerate() {
+                    _mm256_storeu_ps(d.add((p0 + j) * channels + c0), v);
+                }
             }
         }
     }
@@ -793,6 +896,35 @@ mod tests {
             dx.into_iter().map(|v| v as f32).collect(),
             dw.into_iter().map(|v| v as f32).collect(),
         )
+    }
+
+    #[test]
+    fn to_channels_last_matches_the_definition_on_odd_sizes() {
+        // Channel counts below, at and past the 8x8 blocks, rows shorter and longer than 8.
+        for (channels, plane_len, start, len) in [
+            (3, 20, 2, 17),
+            (8, 16, 0, 16),
+            (13, 40, 5, 29),
+            (37, 31, 1, 7),
+            (16, 64, 7, 57),
+        ] {
+            let src = crate::kernels::test_values(channels * plane_len, 3, 11, -1.0, 1.0);
+            let mut dst = vec![f32::NAN; len * channels + 3];
+            to_channels_last(&src, channels, plane_len, start, len, &mut dst);
+            for p in 0..len {
+                for c in 0..channels {
+                    assert_eq!(
+                        dst[p * channels + c],
+                        src[c * plane_len + start + p],
+                        "{channels} channels, pixel {p}, channel {c}"
+                    );
+                }
+            }
+            assert!(
+                dst[len * channels..].iter().all(|v| v.is_nan()),
+                "wrote past the end"
+            );
+        }
     }
 
     #[test]

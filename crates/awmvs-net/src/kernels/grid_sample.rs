@@ -2,8 +2,11 @@
 //! forward and both gradients (source and grid).
 //!
 //! The taps of each output pixel (four indices and weights) are computed once and shared by
-//! every channel. The forward and the grid gradient run in parallel over output rows, the
-//! source gradient over (batch, channel) planes, so no two jobs write one element.
+//! every channel. The forward and the source gradient work channel-last (copies of the source
+//! and of the output gradient), so that a tap is a run of `C` adjacent values; the forward and
+//! the grid gradient run in parallel over output rows, the source gradient over (batch,
+//! 16-channel block), so no two jobs write one element. The sums are the ones of a plane at a
+//! time in the same order (bit-identical to a scalar loop).
 //!
 //! Conventions (PyTorch's): `grid[..., 0]` is x (columns), `grid[..., 1]` is y; with
 //! `align_corners = true`, x = −1 is the centre of column 0 and +1 the centre of column
@@ -13,6 +16,7 @@
 //! # Shapes
 //! `src [N, C, H_in, W_in]`, `grid [N, H, W, 2]` → `out [N, C, H, W]`
 
+use super::conv2d::{SharedMut, to_channels_last};
 use rayon::prelude::*;
 
 /// Sizes of one grid sample.
@@ -93,47 +97,92 @@ fn row_taps(g: &GridSampleGeometry, grid: &[f32], n: usize, y: usize) -> Vec<Tap
         .collect()
 }
 
-/// Samples `src` at `grid`.
+/// Channels per job of [`src_grad`]: one AVX-512 vector of f32.
+const SRC_GRAD_CHANNELS: usize = 16;
+
+simd_fn! {
+    /// One output row, channel-last: `block[x·C + c] = Σ_i w_i(x) · src_t[idx_i(x)·C + c]`,
+    /// summed in tap order (as a scalar loop would).
+    fn sample_row(block: &mut [f32], src_t: &[f32], taps: &[Taps], channels: usize) {
+        for (t, out) in taps.iter().zip(block.chunks_exact_mut(channels)) {
+            let row = |i: usize| &src_t[t.idx[i] * channels..][..channels];
+            let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
+            let [w0, w1, w2, w3] = t.w;
+            for ((((o, &a), &b), &c), &d) in out.iter_mut().zip(r0).zip(r1).zip(r2).zip(r3) {
+                *o = w0 * a + w1 * b + w2 * c + w3 * d;
+            }
+        }
+    }
+}
+
+simd_fn! {
+    /// Scatters one batch item's output gradient, channel-last, into its source gradient,
+    /// channel-last: `acc[idx_i(p)·C + c] += w_i(p) · d_t[p·C + c]`, points and taps in order.
+    fn scatter_points(acc: &mut [f32], d_t: &[f32], taps: &[Taps], channels: usize) {
+        for (t, d) in taps.iter().zip(d_t.chunks_exact(channels)) {
+            for i in 0..4 {
+                let w = t.w[i];
+                let dst = &mut acc[t.idx[i] * channels..][..channels];
+                for (a, &v) in dst.iter_mut().zip(d) {
+                    *a += w * v;
+                }
+            }
+        }
+    }
+}
+
+/// Samples `src` at `grid`. The source is first copied channel-last (once per batch item), so
+/// that each tap of a point reads its `C` values in a row; each output row is then computed
+/// channel-last in a buffer and written into the `C` planes.
 ///
 /// # Shapes
 /// `src [N, C, H_in, W_in]`, `grid [N, H, W, 2]` → `[N, C, H, W]`
 pub fn forward(g: &GridSampleGeometry, src: &[f32], grid: &[f32]) -> Vec<f32> {
     check(g, src, grid);
-    let plane_in = g.h_in * g.w_in;
-    let plane_out = g.h_out * g.w_out;
-    let mut out = vec![0.0f32; g.batch * g.channels * plane_out];
-    // Rows of the output, every channel: out viewed as [N, C, H, W] is written per (n, y) at
-    // c·H·W + y·W, which `chunks` cannot express, so each job fills a local row block.
-    let rows: Vec<(usize, usize, Vec<f32>)> = (0..g.batch * g.h_out)
-        .into_par_iter()
-        .map(|ny| {
+    let (plane_in, plane_out, c) = (g.h_in * g.w_in, g.h_out * g.w_out, g.channels);
+    let mut out = vec![0.0f32; g.batch * c * plane_out];
+    if out.is_empty() || plane_in == 0 {
+        return out;
+    }
+    let mut src_t = vec![0.0f32; src.len()];
+    src_t
+        .par_chunks_mut(c * plane_in)
+        .zip(src.par_chunks(c * plane_in))
+        .for_each(|(dst, s)| to_channels_last(s, c, plane_in, 0, plane_in, dst));
+    let dst = SharedMut(out.as_mut_ptr());
+    (0..g.batch * g.h_out).into_par_iter().for_each_init(
+        || vec![0.0f32; c * g.w_out],
+        |block, ny| {
             let (n, y) = (ny / g.h_out, ny % g.h_out);
             let taps = row_taps(g, grid, n, y);
-            let mut block = vec![0.0f32; g.channels * g.w_out];
-            for c in 0..g.channels {
-                let plane =
-                    &src[(n * g.channels + c) * plane_in..(n * g.channels + c + 1) * plane_in];
-                let dst = &mut block[c * g.w_out..(c + 1) * g.w_out];
-                for (d, t) in dst.iter_mut().zip(&taps) {
-                    *d = t.w[0] * plane[t.idx[0]]
-                        + t.w[1] * plane[t.idx[1]]
-                        + t.w[2] * plane[t.idx[2]]
-                        + t.w[3] * plane[t.idx[3]];
+            sample_row(
+                block,
+                &src_t[n * c * plane_in..(n + 1) * c * plane_in],
+                &taps,
+                c,
+            );
+            for ch in 0..c {
+                // SAFETY: row y of plane (n, ch) of the `N·C·H·W` output; each job writes the
+                // rows of its own (n, y) only.
+                let row = unsafe {
+                    std::slice::from_raw_parts_mut(
+                        dst.ptr().add((n * c + ch) * plane_out + y * g.w_out),
+                        g.w_out,
+                    )
+                };
+                for (o, v) in row.iter_mut().zip(block[ch..].iter().step_by(c)) {
+                    *o = *v;
                 }
             }
-            (n, y, block)
-        })
-        .collect();
-    for (n, y, block) in rows {
-        for c in 0..g.channels {
-            let at = (n * g.channels + c) * plane_out + y * g.w_out;
-            out[at..at + g.w_out].copy_from_slice(&block[c * g.w_out..(c + 1) * g.w_out]);
-        }
-    }
+        },
+    );
     out
 }
 
-/// The gradient with respect to `src`, given `dout` (the gradient of the output).
+/// The gradient with respect to `src`, given `dout` (the gradient of the output). Each job
+/// takes one batch item and up to [`SRC_GRAD_CHANNELS`] channels: it copies their `dout`
+/// channel-last, scatters every point into a channel-last accumulator (points and taps in
+/// order, so the same sums as a plane at a time) and writes it back into the planes.
 ///
 /// # Shapes
 /// `grid [N, H, W, 2]`, `dout [N, C, H, W]` → `[N, C, H_in, W_in]`
@@ -143,30 +192,46 @@ pub fn src_grad(g: &GridSampleGeometry, grid: &[f32], dout: &[f32]) -> Vec<f32> 
         g.batch * g.h_out * g.w_out * 2,
         "grid_sample: grid"
     );
-    let plane_in = g.h_in * g.w_in;
-    let plane_out = g.h_out * g.w_out;
-    assert_eq!(
-        dout.len(),
-        g.batch * g.channels * plane_out,
-        "grid_sample: dout"
-    );
+    let (plane_in, plane_out, c) = (g.h_in * g.w_in, g.h_out * g.w_out, g.channels);
+    assert_eq!(dout.len(), g.batch * c * plane_out, "grid_sample: dout");
+    let mut dsrc = vec![0.0f32; g.batch * c * plane_in];
+    if dsrc.is_empty() {
+        return dsrc;
+    }
     // The taps of every batch item, once (shared by its channels).
     let all_taps: Vec<Vec<Taps>> = (0..g.batch)
         .into_par_iter()
         .map(|n| (0..g.h_out).flat_map(|y| row_taps(g, grid, n, y)).collect())
         .collect();
-    let mut dsrc = vec![0.0f32; g.batch * g.channels * plane_in];
-    dsrc.par_chunks_mut(plane_in)
+    // Jobs (n, first channel, its planes): channel blocks are contiguous planes.
+    let jobs: Vec<(usize, usize, &mut [f32])> = dsrc
+        .chunks_mut(c * plane_in)
         .enumerate()
-        .for_each(|(nc, plane)| {
-            let n = nc / g.channels;
-            let d = &dout[nc * plane_out..(nc + 1) * plane_out];
-            for (t, &v) in all_taps[n].iter().zip(d) {
-                for i in 0..4 {
-                    plane[t.idx[i]] += t.w[i] * v;
-                }
+        .flat_map(|(n, item)| {
+            item.chunks_mut(SRC_GRAD_CHANNELS * plane_in)
+                .enumerate()
+                .map(move |(b, planes)| (n, b * SRC_GRAD_CHANNELS, planes))
+        })
+        .collect();
+    jobs.into_par_iter().for_each(|(n, c0, planes)| {
+        let cb = planes.len() / plane_in;
+        let mut d_t = vec![0.0f32; plane_out * cb];
+        to_channels_last(
+            &dout[(n * c + c0) * plane_out..(n * c + c0 + cb) * plane_out],
+            cb,
+            plane_out,
+            0,
+            plane_out,
+            &mut d_t,
+        );
+        let mut acc = vec![0.0f32; plane_in * cb];
+        scatter_points(&mut acc, &d_t, &all_taps[n], cb);
+        for (ch, plane) in planes.chunks_mut(plane_in).enumerate() {
+            for (o, v) in plane.iter_mut().zip(acc[ch..].iter().step_by(cb)) {
+                *o = *v;
             }
-        });
+        }
+    });
     dsrc
 }
 
@@ -239,9 +304,16 @@ mod tests {
 
     #[test]
     fn forward_and_gradients_match_the_definition() {
+        // 3 channels, and 37: two full 16-channel blocks of the source gradient and a partial one.
+        for channels in [3, 37] {
+            check_against_the_definition(channels);
+        }
+    }
+
+    fn check_against_the_definition(channels: usize) {
         let g = GridSampleGeometry {
             batch: 2,
-            channels: 3,
+            channels,
             h_in: 7,
             w_in: 9,
             h_out: 5,
