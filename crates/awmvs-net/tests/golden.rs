@@ -1183,6 +1183,46 @@ fn plane_grid_burn(a: Tensor<4>, b: Tensor<4>, d: Tensor<1>) -> Tensor<4> {
         .mask_fill(behind.expand([n, h, w, 2]), -4.0)
 }
 
+/// Checks a two-input kernel (`ours`) against golden case `pre` of `g` (inputs `names[0..2]`,
+/// their gradients `names[2..4]`, `out`, `dout`) and against burn's ops (`burn`): values, and
+/// on a tape both gradients.
+fn binary_kernel_matches(
+    g: &Golden,
+    dev: &Device,
+    pre: &str,
+    names: [&str; 4],
+    ours: fn(Tensor<4>, Tensor<4>) -> Tensor<4>,
+    burn: fn(Tensor<4>, Tensor<4>) -> Tensor<4>,
+) {
+    let key = |k: &str| format!("{pre}.{k}");
+    let tape = dev.is_autodiff();
+    let run = |op: fn(Tensor<4>, Tensor<4>) -> Tensor<4>| {
+        let mut x: Tensor<4> = g.tensor(&key(names[0]), dev);
+        let mut y: Tensor<4> = g.tensor(&key(names[1]), dev);
+        if tape {
+            (x, y) = (x.require_grad(), y.require_grad());
+        }
+        let out = op(x.clone(), y.clone());
+        if !tape {
+            return vec![to_vec(out).1];
+        }
+        let dout: Tensor<4> = g.tensor(&key("dout"), dev);
+        let grads = (out.clone() * dout).sum().backward();
+        vec![
+            to_vec(out.inner()).1,
+            to_vec(x.grad(&grads).expect("first input's gradient")).1,
+            to_vec(y.grad(&grads).expect("second input's gradient")).1,
+        ]
+    };
+    let (a, b) = (run(ours), run(burn));
+    for (k, (o, r)) in ["out", names[2], names[3]].iter().zip(a.into_iter().zip(b)) {
+        let e = max_rel_err(&key(k), &o, &g.values(&key(k)));
+        assert!(e <= TOL, "{}: {e:.3e}", key(k));
+        let e = max_rel_err(&format!("{} vs burn", key(k)), &o, &r);
+        assert!(e <= TOL, "{}: ours vs burn {e:.3e}", key(k));
+    }
+}
+
 #[test]
 fn cost_terms_and_plane_grid_match_pytorch_and_burn_values_and_gradients() {
     // The gated cost's `(a − b)²` and `sq·(1 + w)` (kernels/cost_terms.rs) and the sweep's
@@ -1200,66 +1240,25 @@ fn cost_terms_and_plane_grid_match_pytorch_and_burn_values_and_gradients() {
     ] {
         let tape = dev.is_autodiff();
         for i in 0..COSTTERM_CASES {
-            let key = |k: &str| format!("sqdiff{i}.{k}");
-            let run = |ours: bool| {
-                let mut a: Tensor<4> = g.tensor(&key("a"), &dev);
-                let mut b: Tensor<4> = g.tensor(&key("b"), &dev);
-                if tape {
-                    (a, b) = (a.require_grad(), b.require_grad());
-                }
-                let out = if ours {
-                    awmvs_net::kernels::sq_diff(a.clone(), b.clone())
-                } else {
-                    let diff = a.clone() - b.clone();
+            binary_kernel_matches(
+                &g,
+                &dev,
+                &format!("sqdiff{i}"),
+                ["a", "b", "da", "db"],
+                awmvs_net::kernels::sq_diff,
+                |a, b| {
+                    let diff = a - b;
                     diff.clone() * diff
-                };
-                if !tape {
-                    return vec![to_vec(out).1];
-                }
-                let dout: Tensor<4> = g.tensor(&key("dout"), &dev);
-                let grads = (out.clone() * dout).sum().backward();
-                vec![
-                    to_vec(out.inner()).1,
-                    to_vec(a.grad(&grads).expect("da")).1,
-                    to_vec(b.grad(&grads).expect("db")).1,
-                ]
-            };
-            let (ours, burn) = (run(true), run(false));
-            for (k, (o, b)) in ["out", "da", "db"].iter().zip(ours.into_iter().zip(burn)) {
-                let e = max_rel_err(&key(k), &o, &g.values(&key(k)));
-                assert!(e <= TOL, "{}: {e:.3e}", key(k));
-                agree(&key(k), o, b);
-            }
-
-            let key = |k: &str| format!("gatescale{i}.{k}");
-            let run = |ours: bool| {
-                let mut sq: Tensor<4> = g.tensor(&key("sq"), &dev);
-                let mut w: Tensor<4> = g.tensor(&key("w"), &dev);
-                if tape {
-                    (sq, w) = (sq.require_grad(), w.require_grad());
-                }
-                let out = if ours {
-                    awmvs_net::kernels::gate_scale(sq.clone(), w.clone())
-                } else {
-                    sq.clone() * w.clone().add_scalar(1.0)
-                };
-                if !tape {
-                    return vec![to_vec(out).1];
-                }
-                let dout: Tensor<4> = g.tensor(&key("dout"), &dev);
-                let grads = (out.clone() * dout).sum().backward();
-                vec![
-                    to_vec(out.inner()).1,
-                    to_vec(sq.grad(&grads).expect("dsq")).1,
-                    to_vec(w.grad(&grads).expect("dw")).1,
-                ]
-            };
-            let (ours, burn) = (run(true), run(false));
-            for (k, (o, b)) in ["out", "dsq", "dw"].iter().zip(ours.into_iter().zip(burn)) {
-                let e = max_rel_err(&key(k), &o, &g.values(&key(k)));
-                assert!(e <= TOL, "{}: {e:.3e}", key(k));
-                agree(&key(k), o, b);
-            }
+                },
+            );
+            binary_kernel_matches(
+                &g,
+                &dev,
+                &format!("gatescale{i}"),
+                ["sq", "w", "dsq", "dw"],
+                awmvs_net::kernels::gate_scale,
+                |sq, w| sq * w.add_scalar(1.0),
+            );
         }
         for i in 0..PLANEGRID_CASES {
             let key = |k: &str| format!("planegrid{i}.{k}");

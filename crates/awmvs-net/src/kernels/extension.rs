@@ -123,6 +123,13 @@ fn tensor(values: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
     )
 }
 
+/// Registers `grad` (of `shape`) as the gradient of parent `id`, where that parent is tracked.
+fn register(grads: &mut Gradients, id: Option<NodeId>, grad: Vec<f32>, shape: Vec<usize>) {
+    if let Some(id) = id {
+        grads.register::<Flex>(id, tensor(grad, shape));
+    }
+}
+
 fn conv_geometry(
     x: &FlexTensor,
     weight: &FlexTensor,
@@ -363,12 +370,8 @@ impl Backward<Flex, 2> for SqDiffBackward {
         let a: FlexTensor = checkpointer.retrieve_node_output(ops.state.0);
         let b: FlexTensor = checkpointer.retrieve_node_output(ops.state.1);
         let (da, db) = ct::sq_diff_backward(&values(&a), &values(&b), &values(&dy));
-        if let Some(node) = node_a {
-            grads.register::<Flex>(node.id, tensor(da, dims(&a)));
-        }
-        if let Some(node) = node_b {
-            grads.register::<Flex>(node.id, tensor(db, dims(&b)));
-        }
+        register(grads, node_a.map(|n| n.id), da, dims(&a));
+        register(grads, node_b.map(|n| n.id), db, dims(&b));
     }
 }
 
@@ -392,12 +395,8 @@ impl Backward<Flex, 2> for GateScaleBackward {
         let w: FlexTensor = checkpointer.retrieve_node_output(ops.state.1);
         let g = gate_scale_geometry(&sq);
         let (d_sq, d_w) = ct::gate_scale_backward(&g, &values(&sq), &values(&w), &values(&dy));
-        if let Some(node) = node_sq {
-            grads.register::<Flex>(node.id, tensor(d_sq, dims(&sq)));
-        }
-        if let Some(node) = node_w {
-            grads.register::<Flex>(node.id, tensor(d_w, dims(&w)));
-        }
+        register(grads, node_sq.map(|n| n.id), d_sq, dims(&sq));
+        register(grads, node_w.map(|n| n.id), d_w, dims(&w));
     }
 }
 
@@ -423,15 +422,9 @@ impl Backward<Flex, 3> for PlaneGridBackward {
         let b: FlexTensor = checkpointer.retrieve_node_output(b_id);
         let d: FlexTensor = checkpointer.retrieve_node_output(d_id);
         let (da, db, dd) = pg::backward(&g, &values(&a), &values(&b), &values(&d), &values(&dy));
-        if let Some(node) = node_a {
-            grads.register::<Flex>(node.id, tensor(da, dims(&a)));
-        }
-        if let Some(node) = node_b {
-            grads.register::<Flex>(node.id, tensor(db, dims(&b)));
-        }
-        if let Some(node) = node_d {
-            grads.register::<Flex>(node.id, tensor(dd, dims(&d)));
-        }
+        register(grads, node_a.map(|n| n.id), da, dims(&a));
+        register(grads, node_b.map(|n| n.id), db, dims(&b));
+        register(grads, node_d.map(|n| n.id), dd, dims(&d));
     }
 }
 
@@ -508,15 +501,9 @@ impl Backward<Flex, 3> for GroupNormBackward {
             &values(&beta),
             &values(&dy),
         );
-        if let Some(node) = node_x {
-            grads.register::<Flex>(node.id, tensor(dx, dims(&x)));
-        }
-        if let Some(node) = node_gamma {
-            grads.register::<Flex>(node.id, tensor(dgamma, vec![g.channels]));
-        }
-        if let Some(node) = node_beta {
-            grads.register::<Flex>(node.id, tensor(dbeta, vec![g.channels]));
-        }
+        register(grads, node_x.map(|n| n.id), dx, dims(&x));
+        register(grads, node_gamma.map(|n| n.id), dgamma, vec![g.channels]);
+        register(grads, node_beta.map(|n| n.id), dbeta, vec![g.channels]);
     }
 }
 
@@ -549,12 +536,8 @@ impl Backward<Flex, 2> for LstmGatesBackward {
         } else {
             lstm::cell_state_backward(&g, &gv, &sv, &dv)
         };
-        if let Some(node) = node_gates {
-            grads.register::<Flex>(node.id, tensor(d_gates, dims(&gates)));
-        }
-        if let Some(node) = node_state {
-            grads.register::<Flex>(node.id, tensor(d_state, dims(&state)));
-        }
+        register(grads, node_gates.map(|n| n.id), d_gates, dims(&gates));
+        register(grads, node_state.map(|n| n.id), d_state, dims(&state));
     }
 }
 
