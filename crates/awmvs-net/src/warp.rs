@@ -163,14 +163,7 @@ impl WarpGeometry {
 
     /// `depth [N, 1, 1, 1]` or `[N, H, W, 1]` → grid `[N, H, W, 2]`.
     fn grid_at(&self, depth: Tensor<4>) -> Tensor<4> {
-        let [n, h, w, _] = self.a.dims();
-        let p = self.a.clone() * depth + self.b.clone();
-        let z = p.clone().narrow(3, 2, 1);
-        let behind = z.clone().lower_equal_elem(MIN_SOURCE_DEPTH);
-        // Clamp before dividing so that masked entries stay finite (and so do their gradients).
-        let xy = p.narrow(3, 0, 2) / z.clamp_min(MIN_SOURCE_DEPTH);
-        xy.sub_scalar(1.0)
-            .mask_fill(behind.expand([n, h, w, 2]), OUTSIDE)
+        grid_by_ops(&self.a, &self.b, depth)
     }
 
     /// Bilinearly samples `src` (one feature map per pair) at the plane of each pair.
@@ -185,6 +178,23 @@ impl WarpGeometry {
     pub fn size(&self) -> (usize, usize) {
         (self.height, self.width)
     }
+}
+
+/// The sampling grid `p = a·d + b → p_xy / max(p_z, MIN_SOURCE_DEPTH) − 1`, and −4 (outside
+/// every image) where `p_z ≤ MIN_SOURCE_DEPTH`, in burn's own ops: what the `plane_grid`
+/// kernel computes in one pass, and the path for per-pixel depths and other backends.
+///
+/// # Shapes
+/// `a, b [N, H, W, 3]`, `depth [N, 1, 1, 1]` or `[N, H, W, 1]` → grid `[N, H, W, 2]`
+pub fn grid_by_ops(a: &Tensor<4>, b: &Tensor<4>, depth: Tensor<4>) -> Tensor<4> {
+    let [n, h, w, _] = a.dims();
+    let p = a.clone() * depth + b.clone();
+    let z = p.clone().narrow(3, 2, 1);
+    let behind = z.clone().lower_equal_elem(MIN_SOURCE_DEPTH);
+    // Clamp before dividing so that masked entries stay finite (and so do their gradients).
+    let xy = p.narrow(3, 0, 2) / z.clamp_min(MIN_SOURCE_DEPTH);
+    xy.sub_scalar(1.0)
+        .mask_fill(behind.expand([n, h, w, 2]), OUTSIDE)
 }
 
 /// `grid_sample` with bilinear taps, zeros outside and `align_corners = true` (pixel centres at

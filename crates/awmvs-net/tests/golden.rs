@@ -1172,17 +1172,6 @@ fn photometric_loss_matches_pytorch_values_and_gradients() {
 const COSTTERM_CASES: usize = 3;
 const PLANEGRID_CASES: usize = 2;
 
-/// The plane grid as burn's ops build it (the fallback in `warp::WarpGeometry`).
-fn plane_grid_burn(a: Tensor<4>, b: Tensor<4>, d: Tensor<1>) -> Tensor<4> {
-    let [n, h, w, _] = a.dims();
-    let p = a * d.reshape([n, 1, 1, 1]) + b;
-    let z = p.clone().narrow(3, 2, 1);
-    let behind = z.clone().lower_equal_elem(1e-6);
-    let xy = p.narrow(3, 0, 2) / z.clamp_min(1e-6);
-    xy.sub_scalar(1.0)
-        .mask_fill(behind.expand([n, h, w, 2]), -4.0)
-}
-
 /// Checks a two-input kernel (`ours`) against golden case `pre` of `g` (inputs `names[0..2]`,
 /// their gradients `names[2..4]`, `out`, `dout`) and against burn's ops (`burn`): values, and
 /// on a tape both gradients.
@@ -1273,7 +1262,10 @@ fn cost_terms_and_plane_grid_match_pytorch_and_burn_values_and_gradients() {
                     awmvs_net::kernels::plane_grid(&a, &b, &d, 1e-6, -4.0)
                         .expect("the kernel applies on flex")
                 } else {
-                    plane_grid_burn(a.clone(), b.clone(), d.clone())
+                    {
+                        let n = d.dims()[0];
+                        awmvs_net::warp::grid_by_ops(&a, &b, d.clone().reshape([n, 1, 1, 1]))
+                    }
                 };
                 if !tape {
                     return vec![to_vec(out).1];

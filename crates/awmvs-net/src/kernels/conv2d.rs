@@ -277,13 +277,19 @@ pub fn forward_direct(
     let k = g.k();
     assert_eq!(x.len(), g.batch * g.c_in * g.height * g.width, "conv2d: x");
     assert_eq!(weight.len(), g.c_out * k, "conv2d: weight");
-    let mut out = vec![0.0f32; g.batch * g.c_out * hw_out];
-    if let Some(b) = bias {
-        assert_eq!(b.len(), g.c_out, "conv2d: bias");
-        for (i, plane) in out.chunks_mut(hw_out).enumerate() {
-            plane.fill(b[i % g.c_out]);
+    let planes = g.batch * g.c_out;
+    // The GEMMs add onto `out`: start from the bias (one pass, no zeroing first) or zeros.
+    let mut out = match bias {
+        Some(b) => {
+            assert_eq!(b.len(), g.c_out, "conv2d: bias");
+            let mut out = Vec::with_capacity(planes * hw_out);
+            for i in 0..planes {
+                out.resize(out.len() + hw_out, b[i % g.c_out]);
+            }
+            out
         }
-    }
+        None => vec![0.0f32; planes * hw_out],
+    };
     let dst = SharedMut(out.as_mut_ptr());
     tiles(g, TILE_PX).into_par_iter().for_each(|t| {
         let pt = (t.y1 - t.y0) * w_out;
@@ -637,14 +643,7 @@ pub(super) fn to_channels_last(
         (channels - 1) * plane_len + start + len <= src.len(),
         "to_channels_last: src"
     );
-    let (mut c8, mut p8) = (0, 0);
-    #[cfg(target_arch = "x86_64")]
-    if channels >= 8 && len >= 8 && std::arch::is_x86_feature_detected!("avx2") {
-        (c8, p8) = (channels / 8 * 8, len / 8 * 8);
-        // SAFETY: the CPU has AVX2 (just checked); the reads stay inside `src` (the assert
-        // above: channel `c < c8 ≤ channels`, pixel `p < p8 ≤ len`) and the writes inside `dst`.
-        unsafe { transpose_blocks_avx2(src, channels, plane_len, start, c8, p8, dst) };
-    }
+    let (c8, p8) = transpose_blocks(src, channels, plane_len, start, len, dst);
     // What the blocks left: the last `channels − c8` channels of every pixel, and the pixels
     // from `p8` of the first `c8` channels.
     to_channels_last_scalar(
@@ -657,6 +656,29 @@ pub(super) fn to_channels_last(
         dst,
     );
     to_channels_last_scalar(src, channels, plane_len, start, [0, c8], [p8, len], dst);
+}
+
+/// The 8x8 blocks of [`to_channels_last`] where the CPU has AVX2: returns how many channels
+/// and pixels `(c8, p8)` they covered (`(0, 0)` without AVX2).
+fn transpose_blocks(
+    src: &[f32],
+    channels: usize,
+    plane_len: usize,
+    start: usize,
+    len: usize,
+    dst: &mut [f32],
+) -> (usize, usize) {
+    #[cfg(target_arch = "x86_64")]
+    if channels >= 8 && len >= 8 && std::arch::is_x86_feature_detected!("avx2") {
+        let (c8, p8) = (channels / 8 * 8, len / 8 * 8);
+        // SAFETY: the CPU has AVX2 (just checked); the reads stay inside `src` (the caller's
+        // assert: channel `c < c8 ≤ channels`, pixel `p < p8 ≤ len`) and the writes inside
+        // `dst` (`len·channels` values).
+        unsafe { transpose_blocks_avx2(src, channels, plane_len, start, c8, p8, dst) };
+        return (c8, p8);
+    }
+    let _ = (src, channels, plane_len, start, len, dst);
+    (0, 0)
 }
 
 /// [`to_channels_last`] for channels `cs[0]..cs[1]` and pixels `ps[0]..ps[1]`, in blocks of 16

@@ -55,8 +55,9 @@ simd_fn! {
             // As burn's autodiff: `g·diff` from each factor of `diff·diff`, summed (= 2·g·diff
             // exactly), then the subtraction's `+` and `−`.
             let t = g[p] * (a[p] - b[p]);
-            da[p] = t + t;
-            db[p] = -(t + t);
+            let twice = t + t;
+            da[p] = twice;
+            db[p] = -twice;
         }
     }
 }

@@ -165,31 +165,45 @@ pub fn cell_state_backward(
     assert_eq!(dc_next.len(), c.len(), "lstm gates: dc_next");
     let mut dgates = vec![0.0f32; gates.len()];
     let mut dc = vec![0.0f32; c.len()];
-    // Per state plane: its gradient and the three gate planes it feeds, written by one job.
-    let planes: Vec<(usize, Vec<f32>)> = dc
-        .par_chunks_mut(g.pixels)
+    let n = g.pixels;
+    if n == 0 || g.channels == 0 {
+        return (dgates, dc);
+    }
+    // Each job writes one state plane's gradient and the three gate planes it feeds, in place.
+    gate_blocks(g, &mut dgates)
+        .zip(dc.par_chunks_mut(n))
         .enumerate()
-        .map(|(nc, dc_plane)| {
+        .for_each(|(nc, ([d_i, d_f, _, d_g], dc_plane))| {
             let [oi, of, _, og] = g.gate_offsets(nc);
-            let cp = &c[nc * g.pixels..(nc + 1) * g.pixels];
-            let d = &dc_next[nc * g.pixels..(nc + 1) * g.pixels];
-            let mut gate_grads = vec![0.0f32; 3 * g.pixels];
-            let (d_i, rest) = gate_grads.split_at_mut(g.pixels);
-            let (d_f, d_g) = rest.split_at_mut(g.pixels);
-            let n = g.pixels;
+            let cp = &c[nc * n..(nc + 1) * n];
+            let d = &dc_next[nc * n..(nc + 1) * n];
             let (gi, gf, gg) = (&gates[oi..oi + n], &gates[of..of + n], &gates[og..og + n]);
             cell_state_backward_plane(d_i, d_f, d_g, dc_plane, gi, gf, gg, cp, d);
-            (nc, gate_grads)
+        });
+    (dgates, dc)
+}
+
+/// The gate planes `[i, f, o, g]` of each state plane `nc` (batch item n, channel c) of a
+/// `[N, 4C, P]` buffer, in the order of `nc`, as disjoint slices for parallel writes.
+fn gate_blocks<'a>(
+    g: &GateGeometry,
+    dgates: &'a mut [f32],
+) -> impl IndexedParallelIterator<Item = [&'a mut [f32]; 4]> + 'a {
+    let (n, plane) = (g.pixels, g.channels * g.pixels);
+    let items: Vec<[&'a mut [f32]; 4]> = dgates
+        .chunks_mut(4 * plane)
+        .flat_map(|item| {
+            let (i, rest) = item.split_at_mut(plane);
+            let (f, rest) = rest.split_at_mut(plane);
+            let (o, gg) = rest.split_at_mut(plane);
+            i.chunks_mut(n)
+                .zip(f.chunks_mut(n))
+                .zip(o.chunks_mut(n))
+                .zip(gg.chunks_mut(n))
+                .map(|(((i, f), o), gg)| [i, f, o, gg])
         })
         .collect();
-    for (nc, gate_grads) in planes {
-        let [oi, of, _, og] = g.gate_offsets(nc);
-        let n = g.pixels;
-        dgates[oi..oi + n].copy_from_slice(&gate_grads[..n]);
-        dgates[of..of + n].copy_from_slice(&gate_grads[n..2 * n]);
-        dgates[og..og + n].copy_from_slice(&gate_grads[2 * n..]);
-    }
-    (dgates, dc)
+    items.into_par_iter()
 }
 
 /// `h' = σ(o)·tanh(c')`.
@@ -225,22 +239,19 @@ pub fn hidden_backward(
     assert_eq!(dh.len(), c_next.len(), "lstm gates: dh");
     let mut dgates = vec![0.0f32; gates.len()];
     let mut dc = vec![0.0f32; c_next.len()];
-    let planes: Vec<(usize, Vec<f32>)> = dc
-        .par_chunks_mut(g.pixels)
-        .enumerate()
-        .map(|(nc, dc_plane)| {
-            let [_, _, oo, _] = g.gate_offsets(nc);
-            let cp = &c_next[nc * g.pixels..(nc + 1) * g.pixels];
-            let d = &dh[nc * g.pixels..(nc + 1) * g.pixels];
-            let mut d_o = vec![0.0f32; g.pixels];
-            hidden_backward_plane(&mut d_o, dc_plane, &gates[oo..oo + g.pixels], cp, d);
-            (nc, d_o)
-        })
-        .collect();
-    for (nc, d_o) in planes {
-        let [_, _, oo, _] = g.gate_offsets(nc);
-        dgates[oo..oo + g.pixels].copy_from_slice(&d_o);
+    let n = g.pixels;
+    if n == 0 || g.channels == 0 {
+        return (dgates, dc);
     }
+    gate_blocks(g, &mut dgates)
+        .zip(dc.par_chunks_mut(n))
+        .enumerate()
+        .for_each(|(nc, ([_, _, d_o, _], dc_plane))| {
+            let [_, _, oo, _] = g.gate_offsets(nc);
+            let cp = &c_next[nc * n..(nc + 1) * n];
+            let d = &dh[nc * n..(nc + 1) * n];
+            hidden_backward_plane(d_o, dc_plane, &gates[oo..oo + n], cp, d);
+        });
     (dgates, dc)
 }
 
