@@ -277,19 +277,13 @@ pub fn forward_direct(
     let k = g.k();
     assert_eq!(x.len(), g.batch * g.c_in * g.height * g.width, "conv2d: x");
     assert_eq!(weight.len(), g.c_out * k, "conv2d: weight");
-    let planes = g.batch * g.c_out;
-    // The GEMMs add onto `out`: start from the bias (one pass, no zeroing first) or zeros.
-    let mut out = match bias {
-        Some(b) => {
-            assert_eq!(b.len(), g.c_out, "conv2d: bias");
-            let mut out = Vec::with_capacity(planes * hw_out);
-            for i in 0..planes {
-                out.resize(out.len() + hw_out, b[i % g.c_out]);
-            }
-            out
+    let mut out = vec![0.0f32; g.batch * g.c_out * hw_out];
+    if let Some(b) = bias {
+        assert_eq!(b.len(), g.c_out, "conv2d: bias");
+        for (i, plane) in out.chunks_mut(hw_out).enumerate() {
+            plane.fill(b[i % g.c_out]);
         }
-        None => vec![0.0f32; planes * hw_out],
-    };
+    }
     let dst = SharedMut(out.as_mut_ptr());
     tiles(g, TILE_PX).into_par_iter().for_each(|t| {
         let pt = (t.y1 - t.y0) * w_out;
