@@ -148,7 +148,7 @@ impl WarpGeometry {
             return grid;
         }
         let n = self.a.dims()[0];
-        self.grid_at(depth.reshape([n, 1, 1, 1]))
+        grid_by_ops(&self.a, &self.b, depth.reshape([n, 1, 1, 1]))
     }
 
     /// The normalised sampling grid of every pair at a depth per reference pixel (a depth
@@ -158,12 +158,7 @@ impl WarpGeometry {
     /// `depth [N, H, W]` → grid `[N, H, W, 2]`
     pub fn grid_per_pixel(&self, depth: Tensor<3>) -> Tensor<4> {
         let [n, h, w, _] = self.a.dims();
-        self.grid_at(depth.reshape([n, h, w, 1]))
-    }
-
-    /// `depth [N, 1, 1, 1]` or `[N, H, W, 1]` → grid `[N, H, W, 2]`.
-    fn grid_at(&self, depth: Tensor<4>) -> Tensor<4> {
-        grid_by_ops(&self.a, &self.b, depth)
+        grid_by_ops(&self.a, &self.b, depth.reshape([n, h, w, 1]))
     }
 
     /// Bilinearly samples `src` (one feature map per pair) at the plane of each pair.
