@@ -80,7 +80,8 @@ enum BenchCommand {
     /// channels on a side). Where it is not im2col, "vs im2col" is the im2col kernel's time
     /// over its own;
     /// Winograd's GFLOP/s still count the direct convolution's multiplies, so they can exceed
-    /// the peak. AWMVS_WINOGRAD=0 and AWMVS_NARROW=0 switch those kernels off.
+    /// the peak. AWMVS_WINOGRAD=0 and AWMVS_NARROW=0 switch those kernels off; AWMVS_NARROW_512=0
+    /// keeps the narrow kernel on 8 lanes where the CPU has AVX-512.
     #[command(verbatim_doc_comment)]
     Kernels(kernels::KernelsArgs),
 }

@@ -108,6 +108,10 @@ pub fn run(a: KernelsArgs) -> Result<()> {
         "gemm microkernels: {}",
         awmvs_net::gemm_peak::gemm_microkernels()
     );
+    println!(
+        "narrow kernel: {}",
+        awmvs_net::kernels::narrow::Path::best().name()
+    );
     if let Some(path) = &a.json {
         let text = serde_json::to_string_pretty(&results)?;
         awmvs_io::write_atomic(path, |w| w.write_all(text.as_bytes()))
