@@ -686,14 +686,9 @@ fn forward_tile_c<V: Vector, const C: usize, const S: usize>(
         return;
     }
     let rows = (t.y1 - t.y0) + g.dilation[0] * (g.kh - 1);
-    // Room for a whole vector past the last one of the row: for the kernel's reach and, where
-    // the strips shift, their one vector further (`forward_runs`).
-    let shifted = if forward_shifts::<V, C>(g) {
-        V::LANES
-    } else {
-        0
-    };
-    let extra = (g.dilation[1] * (g.kw - 1)).max(shifted);
+    // Room for a whole vector past the last one of the row: for the kernel's reach and the
+    // shifted strips' one vector further (`forward_runs`).
+    let extra = (g.dilation[1] * (g.kw - 1)).max(if V::SHIFTS { V::LANES } else { 0 });
     let wp = w_out.next_multiple_of(V::LANES) + extra;
     let buf = aligned(buf, g.c_in * rows * wp);
     pad_rows::<V>(g, x_n, t.y0, rows, wp, buf);
@@ -751,8 +746,10 @@ fn forward_runs<V: Vector, const C: usize, const S: usize, const KW: usize>(
     let plane = src.rows * src.wp;
     assert!(src.buf.len() >= g.c_in * plane, "narrow conv: rows");
     let whole = |o: usize| o + reach + V::LANES <= plane;
-    // (`KW == 3` first: a compile-time `false` leaves the shifted strips out.)
-    let shift = KW == 3 && forward_shifts::<V, C>(g);
+    // Few output channels load one input vector per multiply-add or two: there the three
+    // taps of a kernel row come from two loads and two lane shifts (AVX-512), where the
+    // padded rows leave room for the extra vector.
+    let shift = V::SHIFTS && KW == 3 && g.dilation[1] == 1 && C <= 2;
     let mut pending = [Spot::default(); S];
     let mut k = 0;
     for r in 0..run.rows {
@@ -802,15 +799,6 @@ fn forward_runs<V: Vector, const C: usize, const S: usize, const KW: usize>(
         let acc = forward_strip::<V, C, 1, KW>(g, src, wt, b, &[spot.src]);
         store_vector(acc, 0, *spot, planes);
     }
-}
-
-/// Whether the forward with `C` output channels takes a kernel row's three taps from two loads
-/// and two lane shifts ([`forward_strip_shifted`]): where shifts are one instruction (AVX-512),
-/// the kernel is 3 wide and undilated across, and there are so few outputs (≤ 2) that a load
-/// feeds only one or two multiply-adds. The padded rows then hold one vector more.
-#[inline(always)]
-fn forward_shifts<V: Vector, const C: usize>(g: &Conv2dGeometry) -> bool {
-    V::SHIFTS && g.kw == 3 && g.dilation[1] == 1 && C <= 2
 }
 
 /// Stores vector `s` of a strip's outputs: `planes[c][spot.out..][..spot.n] = acc[c][s]`.
