@@ -69,6 +69,9 @@ impl<'de> Deserialize<'de> for Weights {
     }
 }
 
+/// Seed of the device's generator before an untrained network (`Weights::Random`) is built.
+pub const RANDOM_INIT_SEED: u64 = 0;
+
 /// Builds the network of `net_cfg` and loads `weights` into it (`Random` keeps the seeded
 /// initialisation). `None` is an error: there is no network to build.
 pub fn load_net(
@@ -76,6 +79,10 @@ pub fn load_net(
     weights: &Weights,
     device: &awmvs_net::burn::tensor::Device,
 ) -> Result<AwmvsNet, PipelineError> {
+    if matches!(weights, Weights::Random) {
+        // The same untrained network in every process (a baseline must repeat).
+        device.seed(RANDOM_INIT_SEED);
+    }
     let mut net = AwmvsNet::new(net_cfg.clone(), device)?;
     let opts = LoadOptions {
         allow_missing_offset_head: !net_cfg.use_offset,
