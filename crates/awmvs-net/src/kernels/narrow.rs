@@ -34,6 +34,8 @@
 // memory, see `weight_grad_rows`).
 #![allow(clippy::needless_range_loop)]
 
+mod in_place;
+
 use super::conv2d::{Conv2dGeometry, SharedMut, Tile, ordered_tile_sum, tiles};
 use rayon::prelude::*;
 use std::cell::RefCell;
@@ -81,6 +83,20 @@ trait Vector: Copy {
     /// # Safety
     /// `LANES` floats must be readable at `p`.
     unsafe fn load_ptr(p: *const f32) -> Self;
+    /// Which lanes a masked load reads: the first `n`.
+    type Mask: Copy;
+    /// The mask of the first `n ≤ LANES` lanes.
+    fn first_lanes(n: usize) -> Self::Mask;
+    /// The lanes of `m` from `p`, zeros in the others.
+    ///
+    /// # Safety
+    /// The lanes of `m` must be readable at `p` (the others need not be: with no lanes, `p` may
+    /// point anywhere).
+    unsafe fn load_masked(p: *const f32, m: Self::Mask) -> Self;
+    /// A hint to bring the cache line at `p` into the cache (no access: `p` may point
+    /// anywhere). Nothing where the path has no such instruction.
+    #[inline(always)]
+    fn prefetch(_p: *const f32) {}
     /// `a·b + c` (one rounding where fused).
     fn mul_add(a: Self, b: Self, c: Self) -> Self;
     fn add(a: Self, b: Self) -> Self;
@@ -128,6 +144,21 @@ impl Vector for Lanes {
     unsafe fn load_ptr(p: *const f32) -> Self {
         // SAFETY: eight floats are readable at `p` (the caller's contract).
         Lanes(unsafe { p.cast::<[f32; LANES_8]>().read_unaligned() })
+    }
+    type Mask = usize;
+    #[inline(always)]
+    fn first_lanes(n: usize) -> usize {
+        n.min(LANES_8)
+    }
+    #[inline(always)]
+    unsafe fn load_masked(p: *const f32, n: usize) -> Self {
+        let mut v = [0.0f32; LANES_8];
+        if n > 0 {
+            // SAFETY: `n` floats are readable at `p` (the caller's contract).
+            v[..n].copy_from_slice(unsafe { std::slice::from_raw_parts(p, n) });
+        }
+        // SAFETY: eight floats of `v`.
+        unsafe { Self::load_ptr(v.as_ptr()) }
     }
     #[inline(always)]
     fn mul_add(a: Self, b: Self, c: Self) -> Self {
@@ -178,6 +209,21 @@ impl Vector for Avx {
     unsafe fn load_ptr(p: *const f32) -> Self {
         // SAFETY: eight floats are readable at `p` (the caller's contract); AVX is present.
         Avx(unsafe { std::arch::x86_64::_mm256_loadu_ps(p) })
+    }
+    type Mask = usize;
+    #[inline(always)]
+    fn first_lanes(n: usize) -> usize {
+        n.min(LANES_8)
+    }
+    #[inline(always)]
+    unsafe fn load_masked(p: *const f32, n: usize) -> Self {
+        let mut v = [0.0f32; LANES_8];
+        if n > 0 {
+            // SAFETY: `n` floats are readable at `p` (the caller's contract).
+            v[..n].copy_from_slice(unsafe { std::slice::from_raw_parts(p, n) });
+        }
+        // SAFETY: eight floats of `v`.
+        unsafe { Self::load_ptr(v.as_ptr()) }
     }
     #[inline(always)]
     fn mul_add(a: Self, b: Self, c: Self) -> Self {
@@ -234,6 +280,22 @@ impl Vector for Avx512 {
         Avx512(unsafe { std::arch::x86_64::_mm512_loadu_ps(p) })
     }
     #[inline(always)]
+    fn prefetch(p: *const f32) {
+        // SAFETY: a prefetch reads nothing and never faults; SSE is part of x86-64.
+        unsafe { std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p.cast()) };
+    }
+    type Mask = u16;
+    #[inline(always)]
+    fn first_lanes(n: usize) -> u16 {
+        ((1u32 << n.min(LANES_16)) - 1) as u16
+    }
+    #[inline(always)]
+    unsafe fn load_masked(p: *const f32, m: u16) -> Self {
+        // SAFETY: the lanes of `m` are readable at `p` (the caller's contract; masked-off
+        // lanes are not read and do not fault); AVX-512F is present.
+        Avx512(unsafe { std::arch::x86_64::_mm512_maskz_loadu_ps(m, p) })
+    }
+    #[inline(always)]
     fn mul_add(a: Self, b: Self, c: Self) -> Self {
         // SAFETY: AVX-512F is present (see the type's comment).
         Avx512(unsafe { std::arch::x86_64::_mm512_fmadd_ps(a.0, b.0, c.0) })
@@ -274,6 +336,7 @@ impl Vector for Avx512 {
                 0 => lo,
                 1 => std::arch::x86_64::_mm512_alignr_epi32::<1>(hi, lo),
                 2 => std::arch::x86_64::_mm512_alignr_epi32::<2>(hi, lo),
+                15 => std::arch::x86_64::_mm512_alignr_epi32::<15>(hi, lo),
                 _ => {
                     return shifted_through_memory::<Self>(
                         K,
@@ -670,6 +733,13 @@ fn forward_tile_c<V: Vector, const C: usize, const S: usize>(
     let mut planes: [&mut [f32]; C] = std::array::from_fn(|c| unsafe {
         std::slice::from_raw_parts_mut(dst.ptr().add((t.n * g.c_out + c) * hw_out), hw_out)
     });
+    if in_place::applies::<V>(g) {
+        match C {
+            1 => in_place::forward_tile::<V, 1>(g, x_n, wt, bias, t, &mut planes),
+            _ => in_place::forward_tile::<V, 2>(g, x_n, wt, bias, t, &mut planes),
+        }
+        return;
+    }
     if g.is_pointwise() {
         let src = Rows {
             buf: x_n,
@@ -1050,6 +1120,16 @@ fn weight_grad_tile_body<V: Vector>(
     partial: &mut [f32],
 ) {
     // `3·C·S` accumulators: at most 24 of AVX-512's 32 registers...
+    if in_place::applies::<V>(g) {
+        let (h, w) = (g.height, g.width);
+        let x_n = &x[t.n * g.c_in * h * w..][..g.c_in * h * w];
+        let dy_n = &dy[t.n * g.c_out * h * w..][..g.c_out * h * w];
+        match g.c_out {
+            1 => in_place::weight_grad_tile::<V, 1>(g, x_n, dy_n, t, partial),
+            _ => in_place::weight_grad_tile::<V, 2>(g, x_n, dy_n, t, partial),
+        }
+        return;
+    }
     if V::LANES > LANES_8 {
         match (g.c_out, g.c_in) {
             (1, _) => weight_grad_strips::<V, 1, 3, 8, false>(g, x, dy, t, scratch, partial),
