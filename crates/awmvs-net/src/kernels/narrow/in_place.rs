@@ -105,15 +105,18 @@ fn taps<V: Vector, const N: usize>(xv: &[V; N], before: V, after: V, s: usize) -
     ]
 }
 
-/// Vectors `v0..v0 + N` of `row`, and its vectors `v0 − 1` and `v0 + N`, zero outside the row
-/// (`masks` made for `row.len()`, `v0` and `N`).
+/// Vectors `v0..v0 + N` of the row at `row`, and its vectors `v0 − 1` and `v0 + N`, zero
+/// outside the row.
+///
+/// # Safety
+/// `row` must point to a row of the length `masks` was made for (`ColumnMasks::new`).
 #[inline(always)]
-fn strip<V: Vector, const N: usize>(
-    row: &[f32],
+unsafe fn strip_at<V: Vector, const N: usize>(
+    row: *const f32,
     v0: usize,
     masks: &ColumnMasks<V>,
 ) -> ([V; N], V, V) {
-    let at = row.as_ptr().wrapping_add(v0 * V::LANES);
+    let at = row.wrapping_add(v0 * V::LANES);
     // SAFETY (each load): vectors `v0..v0 + N − 1` lie inside the row (`ColumnMasks`); of the
     // others the masks select the lanes inside it, and the rest are not read. (`wrapping_*`:
     // a vector with no lanes may start outside the row.)
@@ -202,16 +205,30 @@ fn forward_block<V: Vector, const C: usize, const S: usize>(
     // `a0_before[c]`: `a_0` of vector `v0 − 1`; `a2_after[c]`: `a_2` of vector `v0 + S`.
     let (mut a0_before, mut a2_after) = ([zero; C], [zero; C]);
     let (mut a0, mut a1, mut a2) = ([[zero; S]; C], [[zero; S]; C], [[zero; S]; C]);
+    assert!(
+        x_n.len() == g.c_in * h * w && wt.len() == g.c_in * 9 * C && y < h,
+        "narrow conv: in-place block"
+    );
+    // The offsets of the input rows `y − 1..=y + 1` in a plane (`None` outside the image): the
+    // same in every channel, checked once.
+    let rows: [Option<usize>; 3] = std::array::from_fn(|ky| {
+        (y + ky)
+            .checked_sub(1)
+            .filter(|&iy| iy < h)
+            .map(|iy| iy * w)
+    });
     for ci in 0..g.c_in {
-        let plane = &x_n[ci * h * w..][..h * w];
         for ky in 0..3 {
-            let Some(iy) = (y + ky).checked_sub(1).filter(|&iy| iy < h) else {
+            let Some(row) = rows[ky] else {
                 continue;
             };
             let wk: [[V; C]; 3] = std::array::from_fn(|kx| {
                 std::array::from_fn(|c| V::splat(wt[((ci * 3 + ky) * 3 + kx) * C + c]))
             });
-            let (xv, before, after) = strip::<V, S>(&plane[iy * w..][..w], v0, &masks);
+            // SAFETY: input row `row / w < h` of channel `ci < C_in`, `w` floats inside `x_n`
+            // (the assert above).
+            let (xv, before, after) =
+                unsafe { strip_at::<V, S>(x_n.as_ptr().add(ci * h * w + row), v0, &masks) };
             // Index loops, fully unrolled: the sums stay in registers.
             for c in 0..C {
                 a0_before[c] = V::mul_add(wk[0][c], before, a0_before[c]);
@@ -312,30 +329,73 @@ fn weight_grad_column<V: Vector, const C: usize, const S: usize, const N: usize>
     acc: &mut [[[[V; S]; C]; 3]; 3],
 ) {
     let (h, w) = (g.height, g.width);
+    assert!(
+        plane.len() == h * w && dy_n.len() == C * h * w && t.y1 <= h,
+        "narrow conv: in-place column"
+    );
     let masks = ColumnMasks::<V>::new::<N>(w, v0, prefetch_for(plane.len() * g.c_in));
-    for r in t.y0..t.y1 {
-        // The `dy` values that meet input column `x` in tap `kx`: `dy[x + 1 − kx]`, shifted
-        // once per row here rather than the inputs once per kernel row.
-        let mut dt = [[[V::splat(0.0); N]; 3]; C];
-        for c in 0..C {
-            let (dv, before, after) = strip::<V, N>(&dy_n[(c * h + r) * w..][..w], v0, &masks);
-            for s in 0..N {
-                let t = taps(&dv, before, after, s);
-                for kx in 0..3 {
-                    dt[c][kx][s] = t[2 - kx];
-                }
+    // Rows whose three input rows are all inside the image run without checks; the image's
+    // first and last rows skip the row outside it.
+    let (inner0, inner1) = (t.y0.max(1), t.y1.min(h.saturating_sub(1)).max(t.y0.max(1)));
+    for r in (t.y0..inner0).chain(inner1..t.y1) {
+        let rows: [Option<*const f32>; 3] = std::array::from_fn(|ky| {
+            (r + ky)
+                .checked_sub(1)
+                .filter(|&iy| iy < h)
+                .map(|iy| plane[iy * w..][..w].as_ptr())
+        });
+        let dys: [*const f32; C] = std::array::from_fn(|c| dy_n[(c * h + r) * w..][..w].as_ptr());
+        // SAFETY: rows of `plane` and `dy_n`, `w` long (sliced just above).
+        unsafe { weight_grad_row::<V, C, S, N>(&dys, &rows, v0, &masks, acc) };
+    }
+    for r in inner0..inner1 {
+        // SAFETY: `1 ≤ r` and `r + 1 < h`: the input rows `r − 1..=r + 1` and the `dy` rows
+        // `r` are inside `plane` and `dy_n` (the assert above).
+        let rows: [Option<*const f32>; 3] =
+            std::array::from_fn(|ky| Some(unsafe { plane.as_ptr().add((r + ky - 1) * w) }));
+        let dys: [*const f32; C] =
+            std::array::from_fn(|c| unsafe { dy_n.as_ptr().add((c * h + r) * w) });
+        // SAFETY: as above.
+        unsafe { weight_grad_row::<V, C, S, N>(&dys, &rows, v0, &masks, acc) };
+    }
+}
+
+/// One `dy` row of [`weight_grad_column`]: `dys` its channels, `rows` the three input rows it
+/// meets (`None` outside the image).
+///
+/// # Safety
+/// Every pointer must point to a row `w` floats long, the length `masks` was made for.
+#[inline(always)]
+unsafe fn weight_grad_row<V: Vector, const C: usize, const S: usize, const N: usize>(
+    dys: &[*const f32; C],
+    rows: &[Option<*const f32>; 3],
+    v0: usize,
+    masks: &ColumnMasks<V>,
+    acc: &mut [[[[V; S]; C]; 3]; 3],
+) {
+    // The `dy` values that meet input column `x` in tap `kx`: `dy[x + 1 − kx]`, shifted once
+    // per row here rather than the inputs once per kernel row.
+    let mut dt = [[[V::splat(0.0); N]; 3]; C];
+    for c in 0..C {
+        // SAFETY: the caller's contract.
+        let (dv, before, after) = unsafe { strip_at::<V, N>(dys[c], v0, masks) };
+        for s in 0..N {
+            let t = taps(&dv, before, after, s);
+            for kx in 0..3 {
+                dt[c][kx][s] = t[2 - kx];
             }
         }
-        for ky in 0..3 {
-            let Some(iy) = (r + ky).checked_sub(1).filter(|&iy| iy < h) else {
-                continue;
-            };
-            let (xv, _, _) = strip::<V, N>(&plane[iy * w..][..w], v0, &masks);
-            for s in 0..N {
-                for kx in 0..3 {
-                    for c in 0..C {
-                        acc[ky][kx][c][s] = V::mul_add(xv[s], dt[c][kx][s], acc[ky][kx][c][s]);
-                    }
+    }
+    for ky in 0..3 {
+        let Some(row) = rows[ky] else {
+            continue;
+        };
+        // SAFETY: the caller's contract.
+        let (xv, _, _) = unsafe { strip_at::<V, N>(row, v0, masks) };
+        for s in 0..N {
+            for kx in 0..3 {
+                for c in 0..C {
+                    acc[ky][kx][c][s] = V::mul_add(xv[s], dt[c][kx][s], acc[ky][kx][c][s]);
                 }
             }
         }
