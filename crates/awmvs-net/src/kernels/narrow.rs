@@ -1,6 +1,7 @@
 //! Direct convolution for narrow layers: the forward pass of convolutions with few output
 //! channels (so also the input gradient of layers with few input channels, which is the
-//! forward of the flipped weights) and the weight gradient of layers with few output channels.
+//! forward of the flipped weights; and, in groups of 8 outputs, 3x3 layers with up to 16
+//! outputs on up to 3 inputs) and the weight gradient of layers with few output channels.
 //!
 //! Their im2col GEMMs have 1–8 columns, too narrow for the `gemm` crate's 16x6 microkernel
 //! (15–50% of the GEMM peak, docs/performance.md). Here the pixels are the vector lanes and
@@ -59,9 +60,30 @@ pub fn enabled() -> bool {
     *ON.get_or_init(|| std::env::var(NARROW_ENV).map_or(true, |v| v != "0"))
 }
 
-/// Whether [`forward`] handles the geometry: supported, at most [`MAX_C_OUT`] outputs.
+/// Most input channels of a 3x3 layer whose forward pass runs here in groups of
+/// [`MAX_C_OUT`] output channels (DRENet's 3→16: with 27 taps an output, the im2col GEMM ran
+/// at about half the peak, the grouped direct kernel at about 70%).
+pub const MAX_C_IN_GROUPED: usize = 3;
+
+/// Whether [`forward`] handles the geometry: supported, and at most [`MAX_C_OUT`] outputs, or,
+/// where the CPU runs the 16-lane path, at most `2 · MAX_C_OUT` of a 3x3 kernel on at most
+/// [`MAX_C_IN_GROUPED`] inputs (run in groups of [`MAX_C_OUT`]; on 8 lanes a group has too few
+/// accumulators: 0.70x the im2col GEMM's speed on the Zen 5 with `AWMVS_NARROW_512=0`).
 pub fn applies(g: &Conv2dGeometry) -> bool {
-    g.supported() && g.c_out <= MAX_C_OUT
+    let grouped = g.c_out <= 2 * MAX_C_OUT
+        && g.c_in <= MAX_C_IN_GROUPED
+        && g.kh == 3
+        && g.kw == 3
+        && Path::best().lanes() > LANES_8;
+    g.supported() && (g.c_out <= MAX_C_OUT || grouped)
+}
+
+/// Output channels `c0..c0 + len` (`len ≤ MAX_C_OUT`): the part of a forward pass one run of
+/// the kernel writes.
+#[derive(Clone, Copy)]
+struct Group {
+    c0: usize,
+    len: usize,
 }
 
 /// Whether [`weight_grad`] handles the geometry: supported, at most
@@ -592,23 +614,24 @@ fn aligned(buf: &mut Vec<f32>, len: usize) -> &mut [f32] {
     &mut buf[skip..skip + len]
 }
 
-/// The weights as `wt[((ci·kh + ky)·kw + kx)·C_out + co]`, so that a tap's `C_out` weights
-/// are adjacent.
+/// The weights of the output channels of `group` as `wt[((ci·kh + ky)·kw + kx)·len + co]`
+/// (channel `c0 + co`), so that a tap's weights are adjacent.
 ///
 /// # Shapes
-/// `weight [C_out, C_in, kh, kw]` → `[C_in, kh, kw, C_out]`
-fn taps_major(g: &Conv2dGeometry, weight: &[f32]) -> Vec<f32> {
+/// `weight [C_out, C_in, kh, kw]` → `[C_in, kh, kw, len]`
+fn taps_major(g: &Conv2dGeometry, weight: &[f32], group: Group) -> Vec<f32> {
     let k = g.k();
-    let mut wt = vec![0.0f32; weight.len()];
-    for co in 0..g.c_out {
+    let mut wt = vec![0.0f32; group.len * k];
+    for co in 0..group.len {
         for kk in 0..k {
-            wt[kk * g.c_out + co] = weight[co * k + kk];
+            wt[kk * group.len + co] = weight[(group.c0 + co) * k + kk];
         }
     }
     wt
 }
 
-/// The convolution `out = conv(x, weight) + bias` for at most [`MAX_C_OUT`] output channels.
+/// The convolution `out = conv(x, weight) + bias` for at most [`MAX_C_OUT`] output channels
+/// (or the grouped layers of [`applies`], in groups of [`MAX_C_OUT`]).
 ///
 /// # Shapes
 /// `x [N, C_in, H, W]`, `weight [C_out, C_in, kh, kw]`, `bias [C_out]` → `[N, C_out, H_out, W_out]`
@@ -638,20 +661,31 @@ pub fn forward_on(
         "narrow conv: x"
     );
     assert_eq!(weight.len(), g.c_out * g.k(), "narrow conv: weight");
-    let mut b = [0.0f32; MAX_C_OUT];
     if let Some(bias) = bias {
         assert_eq!(bias.len(), g.c_out, "narrow conv: bias");
-        b[..g.c_out].copy_from_slice(bias);
     }
-    let wt = taps_major(g, weight);
     let len = g.batch * g.c_out * h_out * w_out;
-    // Not zeroed: every tile writes every pixel of its rows in every output channel (the tests
-    // compare every element with the definition).
+    // Not zeroed: every tile writes every pixel of its rows in every output channel of its
+    // group, and the groups cover the channels (the tests compare every element with the
+    // definition).
     let mut out: Vec<f32> = Vec::with_capacity(len);
     let dst = SharedMut(out.as_mut_ptr());
-    tiles(g, TILE_PX).into_par_iter().for_each(|t| {
-        SCRATCH.with(|s| forward_tile(path, g, x, &wt, &b, t, &mut s.borrow_mut().x, dst));
-    });
+    let tiles = tiles(g, TILE_PX);
+    for c0 in (0..g.c_out).step_by(MAX_C_OUT) {
+        let group = Group {
+            c0,
+            len: MAX_C_OUT.min(g.c_out - c0),
+        };
+        let mut b = [0.0f32; MAX_C_OUT];
+        if let Some(bias) = bias {
+            b[..group.len].copy_from_slice(&bias[c0..c0 + group.len]);
+        }
+        let wt = taps_major(g, weight, group);
+        tiles.par_iter().for_each(|&t| {
+            SCRATCH
+                .with(|s| forward_tile(path, g, x, &wt, &b, group, t, &mut s.borrow_mut().x, dst));
+        });
+    }
     // SAFETY: every one of the `len` elements was written above (see the comment there).
     unsafe { out.set_len(len) };
     out
@@ -663,6 +697,7 @@ dispatch_vector! {
         x: &[f32],
         wt: &[f32],
         bias: &[f32; MAX_C_OUT],
+        group: Group,
         t: Tile,
         buf: &mut Vec<f32>,
         dst: SharedMut,
@@ -676,6 +711,7 @@ fn forward_tile_body<V: Vector>(
     x: &[f32],
     wt: &[f32],
     bias: &[f32; MAX_C_OUT],
+    group: Group,
     t: Tile,
     buf: &mut Vec<f32>,
     dst: SharedMut,
@@ -683,28 +719,28 @@ fn forward_tile_body<V: Vector>(
     // Strip widths by output channels: `C·S` accumulators, at most 16 of AVX-512's 32
     // registers...
     if V::LANES > LANES_8 {
-        match g.c_out {
-            1 => forward_tile_c::<V, 1, 8>(g, x, wt, bias, t, buf, dst),
-            2 => forward_tile_c::<V, 2, 4>(g, x, wt, bias, t, buf, dst),
-            3 => forward_tile_c::<V, 3, 4>(g, x, wt, bias, t, buf, dst),
-            4 => forward_tile_c::<V, 4, 4>(g, x, wt, bias, t, buf, dst),
-            5 => forward_tile_c::<V, 5, 3>(g, x, wt, bias, t, buf, dst),
-            6 => forward_tile_c::<V, 6, 2>(g, x, wt, bias, t, buf, dst),
-            7 => forward_tile_c::<V, 7, 2>(g, x, wt, bias, t, buf, dst),
-            _ => forward_tile_c::<V, 8, 2>(g, x, wt, bias, t, buf, dst),
+        match group.len {
+            1 => forward_tile_c::<V, 1, 8>(g, x, wt, bias, group, t, buf, dst),
+            2 => forward_tile_c::<V, 2, 4>(g, x, wt, bias, group, t, buf, dst),
+            3 => forward_tile_c::<V, 3, 4>(g, x, wt, bias, group, t, buf, dst),
+            4 => forward_tile_c::<V, 4, 4>(g, x, wt, bias, group, t, buf, dst),
+            5 => forward_tile_c::<V, 5, 3>(g, x, wt, bias, group, t, buf, dst),
+            6 => forward_tile_c::<V, 6, 2>(g, x, wt, bias, group, t, buf, dst),
+            7 => forward_tile_c::<V, 7, 2>(g, x, wt, bias, group, t, buf, dst),
+            _ => forward_tile_c::<V, 8, 2>(g, x, wt, bias, group, t, buf, dst),
         }
         return;
     }
     // ... and at most 12 of AVX2's 16.
-    match g.c_out {
-        1 => forward_tile_c::<V, 1, 8>(g, x, wt, bias, t, buf, dst),
-        2 => forward_tile_c::<V, 2, 3>(g, x, wt, bias, t, buf, dst),
-        3 => forward_tile_c::<V, 3, 2>(g, x, wt, bias, t, buf, dst),
-        4 => forward_tile_c::<V, 4, 2>(g, x, wt, bias, t, buf, dst),
-        5 => forward_tile_c::<V, 5, 2>(g, x, wt, bias, t, buf, dst),
-        6 => forward_tile_c::<V, 6, 2>(g, x, wt, bias, t, buf, dst),
-        7 => forward_tile_c::<V, 7, 1>(g, x, wt, bias, t, buf, dst),
-        _ => forward_tile_c::<V, 8, 1>(g, x, wt, bias, t, buf, dst),
+    match group.len {
+        1 => forward_tile_c::<V, 1, 8>(g, x, wt, bias, group, t, buf, dst),
+        2 => forward_tile_c::<V, 2, 3>(g, x, wt, bias, group, t, buf, dst),
+        3 => forward_tile_c::<V, 3, 2>(g, x, wt, bias, group, t, buf, dst),
+        4 => forward_tile_c::<V, 4, 2>(g, x, wt, bias, group, t, buf, dst),
+        5 => forward_tile_c::<V, 5, 2>(g, x, wt, bias, group, t, buf, dst),
+        6 => forward_tile_c::<V, 6, 2>(g, x, wt, bias, group, t, buf, dst),
+        7 => forward_tile_c::<V, 7, 1>(g, x, wt, bias, group, t, buf, dst),
+        _ => forward_tile_c::<V, 8, 1>(g, x, wt, bias, group, t, buf, dst),
     }
 }
 
@@ -720,18 +756,27 @@ fn forward_tile_c<V: Vector, const C: usize, const S: usize>(
     x: &[f32],
     wt: &[f32],
     bias: &[f32; MAX_C_OUT],
+    group: Group,
     t: Tile,
     buf: &mut Vec<f32>,
     dst: SharedMut,
 ) {
     let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
     let hw_out = h_out * w_out;
+    assert!(
+        C == group.len && group.c0 + C <= g.c_out,
+        "narrow conv: group"
+    );
     let b: [f32; C] = std::array::from_fn(|c| bias[c]);
     let x_n = &x[t.n * g.c_in * g.height * g.width..(t.n + 1) * g.c_in * g.height * g.width];
-    // SAFETY: output plane c of image n, `H_out·W_out` floats inside the output of
-    // `N·C_out·H_out·W_out`; only the tile's rows y0..y1 are written, which belong to it alone.
+    // SAFETY: output plane `c0 + c < C_out` of image n, `H_out·W_out` floats inside the output
+    // of `N·C_out·H_out·W_out`; only the tile's rows y0..y1 are written, which belong to it
+    // alone (and the groups run one after another).
     let mut planes: [&mut [f32]; C] = std::array::from_fn(|c| unsafe {
-        std::slice::from_raw_parts_mut(dst.ptr().add((t.n * g.c_out + c) * hw_out), hw_out)
+        std::slice::from_raw_parts_mut(
+            dst.ptr().add((t.n * g.c_out + group.c0 + c) * hw_out),
+            hw_out,
+        )
     });
     if in_place::applies::<V>(g) {
         match C {
@@ -1533,6 +1578,45 @@ mod tests {
                         );
                     }
                 }
+            }
+        }
+    }
+
+    /// The grouped forward (9–16 outputs of a 3x3 kernel on 1–3 inputs, as DRENet's 3→16):
+    /// the groups' planes land in their places, on every path.
+    #[test]
+    fn grouped_forward_matches_the_gemm_kernel() {
+        for (c_out, c_in, d, width, height, batch) in [
+            (9, 1, 1, 21, 6, 1),
+            (12, 3, 2, 40, 9, 2),
+            (16, 3, 1, 37, 11, 3),
+        ] {
+            let g = Conv2dGeometry {
+                batch,
+                c_in,
+                c_out,
+                height,
+                width,
+                kh: 3,
+                kw: 3,
+                dilation: [d, d],
+                padding: [d, d],
+            };
+            if !applies(&g) {
+                // Grouped layers run here only on the 16-lane path.
+                assert!(Path::best().lanes() == LANES_8, "{g:?}");
+                continue;
+            }
+            let x = values(batch * c_in * height * width, c_out as u32);
+            let w = values(c_out * g.k(), 40 + c_out as u32);
+            let b = values(c_out, 80 + c_out as u32);
+            let want = conv2d::forward_direct(&g, &x, &w, Some(&b));
+            for path in Path::available() {
+                close(
+                    &forward_on(path, &g, &x, &w, Some(&b)),
+                    &want,
+                    &format!("grouped forward {path:?} {g:?}"),
+                );
             }
         }
     }
