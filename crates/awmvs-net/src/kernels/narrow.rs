@@ -78,12 +78,13 @@ pub fn applies(g: &Conv2dGeometry) -> bool {
     g.supported() && (g.c_out <= MAX_C_OUT || grouped)
 }
 
-/// Output channels `c0..c0 + len` (`len ≤ MAX_C_OUT`): the part of a forward pass one run of
-/// the kernel writes.
+/// Output channels `c0..c0 + len` (`len ≤ MAX_C_OUT`) and their biases (`bias[..len]`): the
+/// part of a forward pass one run of the kernel writes.
 #[derive(Clone, Copy)]
 struct Group {
     c0: usize,
     len: usize,
+    bias: [f32; MAX_C_OUT],
 }
 
 /// Whether [`weight_grad`] handles the geometry: supported, at most
@@ -672,18 +673,18 @@ pub fn forward_on(
     let dst = SharedMut(out.as_mut_ptr());
     let tiles = tiles(g, TILE_PX);
     for c0 in (0..g.c_out).step_by(MAX_C_OUT) {
-        let group = Group {
+        let len = MAX_C_OUT.min(g.c_out - c0);
+        let mut group = Group {
             c0,
-            len: MAX_C_OUT.min(g.c_out - c0),
+            len,
+            bias: [0.0; MAX_C_OUT],
         };
-        let mut b = [0.0f32; MAX_C_OUT];
         if let Some(bias) = bias {
-            b[..group.len].copy_from_slice(&bias[c0..c0 + group.len]);
+            group.bias[..len].copy_from_slice(&bias[c0..c0 + len]);
         }
         let wt = taps_major(g, weight, group);
         tiles.par_iter().for_each(|&t| {
-            SCRATCH
-                .with(|s| forward_tile(path, g, x, &wt, &b, group, t, &mut s.borrow_mut().x, dst));
+            SCRATCH.with(|s| forward_tile(path, g, x, &wt, group, t, &mut s.borrow_mut().x, dst));
         });
     }
     // SAFETY: every one of the `len` elements was written above (see the comment there).
@@ -696,7 +697,6 @@ dispatch_vector! {
         g: &Conv2dGeometry,
         x: &[f32],
         wt: &[f32],
-        bias: &[f32; MAX_C_OUT],
         group: Group,
         t: Tile,
         buf: &mut Vec<f32>,
@@ -710,7 +710,6 @@ fn forward_tile_body<V: Vector>(
     g: &Conv2dGeometry,
     x: &[f32],
     wt: &[f32],
-    bias: &[f32; MAX_C_OUT],
     group: Group,
     t: Tile,
     buf: &mut Vec<f32>,
@@ -720,27 +719,27 @@ fn forward_tile_body<V: Vector>(
     // registers...
     if V::LANES > LANES_8 {
         match group.len {
-            1 => forward_tile_c::<V, 1, 8>(g, x, wt, bias, group, t, buf, dst),
-            2 => forward_tile_c::<V, 2, 4>(g, x, wt, bias, group, t, buf, dst),
-            3 => forward_tile_c::<V, 3, 4>(g, x, wt, bias, group, t, buf, dst),
-            4 => forward_tile_c::<V, 4, 4>(g, x, wt, bias, group, t, buf, dst),
-            5 => forward_tile_c::<V, 5, 3>(g, x, wt, bias, group, t, buf, dst),
-            6 => forward_tile_c::<V, 6, 2>(g, x, wt, bias, group, t, buf, dst),
-            7 => forward_tile_c::<V, 7, 2>(g, x, wt, bias, group, t, buf, dst),
-            _ => forward_tile_c::<V, 8, 2>(g, x, wt, bias, group, t, buf, dst),
+            1 => forward_tile_c::<V, 1, 8>(g, x, wt, group, t, buf, dst),
+            2 => forward_tile_c::<V, 2, 4>(g, x, wt, group, t, buf, dst),
+            3 => forward_tile_c::<V, 3, 4>(g, x, wt, group, t, buf, dst),
+            4 => forward_tile_c::<V, 4, 4>(g, x, wt, group, t, buf, dst),
+            5 => forward_tile_c::<V, 5, 3>(g, x, wt, group, t, buf, dst),
+            6 => forward_tile_c::<V, 6, 2>(g, x, wt, group, t, buf, dst),
+            7 => forward_tile_c::<V, 7, 2>(g, x, wt, group, t, buf, dst),
+            _ => forward_tile_c::<V, 8, 2>(g, x, wt, group, t, buf, dst),
         }
         return;
     }
     // ... and at most 12 of AVX2's 16.
     match group.len {
-        1 => forward_tile_c::<V, 1, 8>(g, x, wt, bias, group, t, buf, dst),
-        2 => forward_tile_c::<V, 2, 3>(g, x, wt, bias, group, t, buf, dst),
-        3 => forward_tile_c::<V, 3, 2>(g, x, wt, bias, group, t, buf, dst),
-        4 => forward_tile_c::<V, 4, 2>(g, x, wt, bias, group, t, buf, dst),
-        5 => forward_tile_c::<V, 5, 2>(g, x, wt, bias, group, t, buf, dst),
-        6 => forward_tile_c::<V, 6, 2>(g, x, wt, bias, group, t, buf, dst),
-        7 => forward_tile_c::<V, 7, 1>(g, x, wt, bias, group, t, buf, dst),
-        _ => forward_tile_c::<V, 8, 1>(g, x, wt, bias, group, t, buf, dst),
+        1 => forward_tile_c::<V, 1, 8>(g, x, wt, group, t, buf, dst),
+        2 => forward_tile_c::<V, 2, 3>(g, x, wt, group, t, buf, dst),
+        3 => forward_tile_c::<V, 3, 2>(g, x, wt, group, t, buf, dst),
+        4 => forward_tile_c::<V, 4, 2>(g, x, wt, group, t, buf, dst),
+        5 => forward_tile_c::<V, 5, 2>(g, x, wt, group, t, buf, dst),
+        6 => forward_tile_c::<V, 6, 2>(g, x, wt, group, t, buf, dst),
+        7 => forward_tile_c::<V, 7, 1>(g, x, wt, group, t, buf, dst),
+        _ => forward_tile_c::<V, 8, 1>(g, x, wt, group, t, buf, dst),
     }
 }
 
@@ -755,7 +754,6 @@ fn forward_tile_c<V: Vector, const C: usize, const S: usize>(
     g: &Conv2dGeometry,
     x: &[f32],
     wt: &[f32],
-    bias: &[f32; MAX_C_OUT],
     group: Group,
     t: Tile,
     buf: &mut Vec<f32>,
@@ -767,7 +765,7 @@ fn forward_tile_c<V: Vector, const C: usize, const S: usize>(
         C == group.len && group.c0 + C <= g.c_out,
         "narrow conv: group"
     );
-    let b: [f32; C] = std::array::from_fn(|c| bias[c]);
+    let b: [f32; C] = std::array::from_fn(|c| group.bias[c]);
     let x_n = &x[t.n * g.c_in * g.height * g.width..(t.n + 1) * g.c_in * g.height * g.width];
     // SAFETY: output plane `c0 + c < C_out` of image n, `H_out·W_out` floats inside the output
     // of `N·C_out·H_out·W_out`; only the tile's rows y0..y1 are written, which belong to it
@@ -780,8 +778,8 @@ fn forward_tile_c<V: Vector, const C: usize, const S: usize>(
     });
     if in_place::applies::<V>(g) {
         match C {
-            1 => in_place::forward_tile::<V, 1>(g, x_n, wt, bias, t, &mut planes),
-            _ => in_place::forward_tile::<V, 2>(g, x_n, wt, bias, t, &mut planes),
+            1 => in_place::forward_tile::<V, 1>(g, x_n, wt, &group.bias, t, &mut planes),
+            _ => in_place::forward_tile::<V, 2>(g, x_n, wt, &group.bias, t, &mut planes),
         }
         return;
     }
