@@ -150,6 +150,23 @@ fn shifted_through_memory<V: Vector>(k: usize, lo: V, hi: V) -> V {
     unsafe { V::load_ptr(both[k.min(V::LANES)..].as_ptr()) }
 }
 
+/// [`Vector::load_masked`] where the mask is a lane count and the vector has no masked load:
+/// the first `n` floats at `p` copied into a zeroed vector.
+///
+/// # Safety
+/// `n` floats must be readable at `p`.
+#[inline(always)]
+unsafe fn load_first_copied<V: Vector>(p: *const f32, n: usize) -> V {
+    let mut v = [0.0f32; LANES_16];
+    let n = n.min(V::LANES);
+    if n > 0 {
+        // SAFETY: `n` floats are readable at `p` (the caller's contract).
+        v[..n].copy_from_slice(unsafe { std::slice::from_raw_parts(p, n) });
+    }
+    // SAFETY: `LANES ≤ 16` floats of `v`.
+    unsafe { V::load_ptr(v.as_ptr()) }
+}
+
 /// Lanes of [`Lanes`] and [`Avx`].
 const LANES_8: usize = 8;
 
@@ -175,13 +192,8 @@ impl Vector for Lanes {
     }
     #[inline(always)]
     unsafe fn load_masked(p: *const f32, n: usize) -> Self {
-        let mut v = [0.0f32; LANES_8];
-        if n > 0 {
-            // SAFETY: `n` floats are readable at `p` (the caller's contract).
-            v[..n].copy_from_slice(unsafe { std::slice::from_raw_parts(p, n) });
-        }
-        // SAFETY: eight floats of `v`.
-        unsafe { Self::load_ptr(v.as_ptr()) }
+        // SAFETY: the caller's contract.
+        unsafe { load_first_copied(p, n) }
     }
     #[inline(always)]
     fn mul_add(a: Self, b: Self, c: Self) -> Self {
@@ -240,13 +252,8 @@ impl Vector for Avx {
     }
     #[inline(always)]
     unsafe fn load_masked(p: *const f32, n: usize) -> Self {
-        let mut v = [0.0f32; LANES_8];
-        if n > 0 {
-            // SAFETY: `n` floats are readable at `p` (the caller's contract).
-            v[..n].copy_from_slice(unsafe { std::slice::from_raw_parts(p, n) });
-        }
-        // SAFETY: eight floats of `v`.
-        unsafe { Self::load_ptr(v.as_ptr()) }
+        // SAFETY: the caller's contract.
+        unsafe { load_first_copied(p, n) }
     }
     #[inline(always)]
     fn mul_add(a: Self, b: Self, c: Self) -> Self {
@@ -1514,11 +1521,12 @@ mod tests {
     use super::super::conv2d;
     use super::*;
 
-    fn values(len: usize, seed: u32) -> Vec<f32> {
+    pub(super) fn values(len: usize, seed: u32) -> Vec<f32> {
         crate::kernels::test_values(len, seed, 777, -0.5, 0.5)
     }
 
-    fn close(a: &[f32], b: &[f32], what: &str) {
+    /// `a` equals `b` within 1e-5 of `b`'s largest magnitude, element by element.
+    pub(super) fn close(a: &[f32], b: &[f32], what: &str) {
         assert_eq!(a.len(), b.len(), "{what}: lengths");
         let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
         for (i, (x, y)) in a.iter().zip(b).enumerate() {

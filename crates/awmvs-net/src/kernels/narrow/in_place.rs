@@ -20,17 +20,19 @@
 //!
 //! The sums run in a fixed order (input channel, `ky`; in the forward pass one sum per `kx`,
 //! added at the end), and the tiling depends on the geometry only: results are bit-identical
-//! at any thread count. Only vectors with one-instruction shifts run here ([`Vector::SHIFTS`]). Every
-//! function is `#[inline(always)]`: it must compile into its caller's `target_feature` code.
+//! at any thread count. Only 16-lane vectors with one-instruction shifts run here
+//! ([`Vector::SHIFTS`]; the shifts are by 1 and by 15 lanes). Every function is
+//! `#[inline(always)]`: it must compile into its caller's `target_feature` code.
 //!
 //! # Shapes
 //! As [`super`]: `x_n [C_in, H, W]`, `wt [C_in, 3, 3, C]`, `dy_n [C, H, W]` (the output has the
 //! input's size).
 
-use super::{MAX_C_OUT, Tile, Vector, add_lane_sums};
+use super::{LANES_16, MAX_C_OUT, Tile, Vector, add_lane_sums};
 use crate::kernels::conv2d::Conv2dGeometry;
 
-/// Most output channels run here: the block's `C · R · S` accumulators must fit the registers.
+/// Most output channels run here: the forward block's `C · (3·S + 2)` sums must fit the
+/// registers.
 const MAX_C: usize = 2;
 /// Vectors per weight-gradient strip: `9 · C · S` accumulators.
 const WEIGHT_GRAD_S: usize = 2;
@@ -38,11 +40,12 @@ const WEIGHT_GRAD_S: usize = 2;
 const PREFETCH_VECTORS: usize = 24;
 
 /// Whether the in-place code runs `g` on vectors `V`: a 3x3 kernel, undilated, padded by 1
-/// (output size = input size), at most [`MAX_C`] output channels, and one-instruction lane
-/// shifts.
+/// (output size = input size), at most [`MAX_C`] output channels, and 16 lanes with
+/// one-instruction lane shifts.
 #[inline(always)]
 pub(super) fn applies<V: Vector>(g: &Conv2dGeometry) -> bool {
     V::SHIFTS
+        && V::LANES == LANES_16
         && g.kh == 3
         && g.kw == 3
         && g.dilation == [1, 1]
@@ -136,7 +139,7 @@ unsafe fn strip_at<V: Vector, const N: usize>(
 }
 
 /// The forward pass of one tile: each output row in blocks of up to 8 vectors (1 output
-/// channel) or 4 (2 channels), then 2 and 1.
+/// channel) or 4 (2 channels), as even as possible.
 ///
 /// # Shapes
 /// `x_n [C_in, H, W]`, `wt [C_in, 3, 3, C]` → `planes`: `C` output planes `[H, W]`, the tile's
@@ -404,22 +407,15 @@ unsafe fn weight_grad_row<V: Vector, const C: usize, const S: usize, const N: us
 
 #[cfg(test)]
 mod tests {
+    use super::super::tests::{close, values};
     use super::super::{Path, forward_on, weight_grad_on};
     use super::*;
     use crate::kernels::conv2d;
 
-    fn close(a: &[f32], b: &[f32], what: &str) {
-        assert_eq!(a.len(), b.len(), "{what}: lengths");
-        let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
-        for (i, (x, y)) in a.iter().zip(b).enumerate() {
-            assert!((x - y).abs() <= 1e-5 * scale, "{what}[{i}]: {x} vs {y}");
-        }
-    }
-
-    /// Widths around every vector count (whole, part and single vectors; the blocks of 4, 2
-    /// and 1), heights that leave bands of 1–4 rows and images of 1–2 rows: forward and
-    /// weight gradient against the direct convolution, on every path, and the same bits at
-    /// 1 and 3 threads.
+    /// Widths around every vector count (whole, part and single vectors; forward blocks of
+    /// 1–8 vectors, weight-gradient strips and their single-vector tail), tiles of one to many
+    /// rows and images of 1–2 rows: forward and weight gradient against the direct
+    /// convolution, on every path, and the same bits at 1 and 3 threads.
     #[test]
     fn matches_the_direct_convolution_at_the_borders_and_any_thread_count() {
         let mut case = 0u32;
@@ -447,7 +443,6 @@ mod tests {
                     dilation: [1, 1],
                     padding: [1, 1],
                 };
-                let values = |len, seed| crate::kernels::test_values(len, seed, 777, -0.5, 0.5);
                 let x = values(batch * c_in * height * width, case);
                 let w = values(c_out * g.k(), 100 + case);
                 let b = values(c_out, 200 + case);
