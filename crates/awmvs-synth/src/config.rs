@@ -227,6 +227,16 @@ pub struct TextureConfig {
     /// cells, stripe period, colour blobs), so textures come at several scales. The fine
     /// brightness noise stays at `detail_px`.
     pub size_factor: [f64; 2],
+    /// Probability that a surface carries a photograph from `photo_dir` instead of a
+    /// procedural texture (`docs/synth.md`): real edges, gradients and clutter.
+    pub photo_prob: f64,
+    /// Folder of PNG/JPEG photos for `photo_prob`. A relative path is relative to the synth
+    /// config file (`awmvs synth --config`), else to the working directory.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub photo_dir: Option<std::path::PathBuf>,
+    /// Range of the size of one photo pixel on a surface, in image pixels at the mean camera
+    /// distance (log-uniform per surface).
+    pub photo_texel_px: [f64; 2],
 }
 
 impl Default for TextureConfig {
@@ -237,6 +247,9 @@ impl Default for TextureConfig {
             repetitive_prob: 0.0,
             repetitive_period: [0.08, 0.4],
             size_factor: [1.0, 1.0],
+            photo_prob: 0.0,
+            photo_dir: None,
+            photo_texel_px: [0.7, 2.5],
         }
     }
 }
@@ -503,20 +516,33 @@ impl SynthConfig {
         for (field, v) in [
             ("scene.textures.weak_prob", tx.weak_prob),
             ("scene.textures.repetitive_prob", tx.repetitive_prob),
+            ("scene.textures.photo_prob", tx.photo_prob),
         ] {
             if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
                 return Err(bad(field, format!("{v} must be in [0, 1]")));
             }
         }
-        if tx.weak_prob + tx.repetitive_prob > 1.0 {
+        if tx.weak_prob + tx.repetitive_prob + tx.photo_prob > 1.0 {
             return Err(bad(
-                "scene.textures.weak_prob/repetitive_prob",
+                "scene.textures.weak_prob/repetitive_prob/photo_prob",
                 format!(
-                    "{} + {} must not exceed 1",
-                    tx.weak_prob, tx.repetitive_prob
+                    "{} + {} + {} must not exceed 1",
+                    tx.weak_prob, tx.repetitive_prob, tx.photo_prob
                 ),
             ));
         }
+        if tx.photo_prob > 0.0 && tx.photo_dir.is_none() {
+            return Err(bad(
+                "scene.textures.photo_dir",
+                format!("photo_prob = {} needs a folder of photos", tx.photo_prob),
+            ));
+        }
+        check_range(
+            "scene.textures.photo_texel_px",
+            tx.photo_texel_px,
+            1e-2,
+            1e3,
+        )?;
         if !(tx.weak_contrast.is_finite() && (0.0..=1.0).contains(&tx.weak_contrast)) {
             return Err(bad(
                 "scene.textures.weak_contrast",
@@ -607,6 +633,16 @@ impl SynthConfig {
     /// Serialises to TOML (what `synth.toml` holds).
     pub fn to_toml(&self) -> Result<String, SynthError> {
         toml::to_string(self).map_err(|e| SynthError::Toml(e.to_string()))
+    }
+
+    /// Makes a relative `scene.textures.photo_dir` relative to `base` (the config file's
+    /// folder).
+    pub fn resolve_paths(&mut self, base: &std::path::Path) {
+        if let Some(dir) = &mut self.scene.textures.photo_dir
+            && dir.is_relative()
+        {
+            *dir = base.join(&*dir);
+        }
     }
 
     /// Parses TOML; missing fields take their defaults, unknown fields are errors.

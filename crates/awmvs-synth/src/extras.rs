@@ -6,6 +6,7 @@
 
 use crate::config::SynthConfig;
 use crate::noise::hash_words;
+use crate::photo::PhotoSet;
 use crate::scene::{Object, World, fine_frequency, in_disc, material, pixel_footprint, uniform};
 use crate::shapes::{Shape, frame_to_local};
 use awmvs_core::{Camera, DMat3, DVec2, DVec3};
@@ -37,7 +38,7 @@ fn clear_of(cameras: &[Camera], c: DVec3, radius: f64, margin: f64) -> bool {
 
 /// Adds the configured rods, occluders and background panels to `world` (after the ground and
 /// wall, before the rest, so that the costly mounds stay last).
-pub fn add_extras(world: &mut World, cfg: &SynthConfig, cameras: &[Camera]) {
+pub fn add_extras(world: &mut World, cfg: &SynthConfig, cameras: &[Camera], photos: &PhotoSet) {
     if !any_extras(cfg) {
         return;
     }
@@ -46,7 +47,7 @@ pub fn add_extras(world: &mut World, cfg: &SynthConfig, cameras: &[Camera]) {
     let mut extra = Vec::new();
     let obj = |rng: &mut ChaCha8Rng, shape: Shape| Object {
         shape,
-        material: material(rng, cfg, fine, None),
+        material: material(rng, cfg, photos, fine, None),
         casts_shadow: true,
     };
     for shape in rods(&mut rng, cfg, cameras) {

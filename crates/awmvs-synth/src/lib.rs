@@ -8,7 +8,7 @@
 //!
 //! Optional photo-like effects (all off by default, see `docs/synth.md`): per-view camera
 //! effects ([`camera_fx`]), an area light ([`light`]), weak and repetitive textures
-//! ([`texture`]), thin rods, occluders and background panels ([`extras`]) and a hand-held
+//! ([`texture`]), photographs as textures ([`photo`]), thin rods, occluders and background panels ([`extras`]) and a hand-held
 //! walk rig ([`rig`]).
 
 pub mod camera_fx;
@@ -17,6 +17,7 @@ pub mod extras;
 pub mod gt;
 pub mod light;
 pub mod noise;
+pub mod photo;
 pub mod render;
 pub mod rig;
 pub mod scene;
@@ -51,6 +52,9 @@ pub enum SynthError {
     /// The config could not be (de)serialised as TOML.
     #[error("synth config TOML: {0}")]
     Toml(String),
+    /// The photo folder of `scene.textures.photo_dir` could not be read or holds no image.
+    #[error("photo textures: {0}")]
+    Photos(String),
     /// A scene whose per-view vectors disagree in length (built by hand, not by `generate`).
     #[error("inconsistent scene: {0}")]
     InconsistentScene(String),
@@ -81,13 +85,17 @@ pub struct SynthScene {
 /// The world, cameras and per-view exposures of `cfg` (validated first), before rendering.
 pub fn build_scene(cfg: &SynthConfig) -> Result<(scene::World, Vec<Camera>, Vec<f64>), SynthError> {
     cfg.validate()?;
+    let photos = match &cfg.scene.textures.photo_dir {
+        Some(dir) if cfg.scene.textures.photo_prob > 0.0 => photo::PhotoSet::load(dir)?,
+        _ => photo::PhotoSet::default(),
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut world = scene::build_world(&mut rng, cfg);
+    let mut world = scene::build_world(&mut rng, cfg, &photos);
     let cameras = rig::build_cameras(&mut rng, cfg, world.center)?;
     let exposures: Vec<f64> = (0..cfg.num_views)
         .map(|_| 1.0 + cfg.render.exposure_jitter * (2.0 * rng.random::<f64>() - 1.0))
         .collect();
-    extras::add_extras(&mut world, cfg, &cameras);
+    extras::add_extras(&mut world, cfg, &cameras, &photos);
     Ok((world, cameras, exposures))
 }
 

@@ -3,6 +3,7 @@
 
 use crate::config::SynthConfig;
 use crate::light::area_light_points;
+use crate::photo::PhotoSet;
 use crate::shapes::{Hit, Mound, Shape, T_MIN, Wave};
 use crate::texture::Texture;
 use awmvs_core::{DMat3, DVec2, DVec3};
@@ -99,13 +100,18 @@ impl World {
 pub(crate) fn material(
     rng: &mut impl Rng,
     cfg: &SynthConfig,
+    photos: &PhotoSet,
     fine_freq: f64,
     pattern: Option<u32>,
 ) -> Material {
     let [s0, s1] = cfg.render.specular;
     let [h0, h1] = cfg.render.shininess;
     Material {
-        texture: Texture::random(rng, fine_freq, pattern).restyle(&cfg.scene.textures),
+        texture: Texture::random(rng, fine_freq, pattern).restyle(
+            &cfg.scene.textures,
+            photos,
+            pixel_footprint(cfg),
+        ),
         specular: s0 + (s1 - s0) * rng.random::<f64>(),
         shininess: h0 + (h1 - h0) * rng.random::<f64>(),
     }
@@ -134,7 +140,7 @@ pub fn fine_frequency(cfg: &SynthConfig) -> f64 {
 }
 
 /// Builds a random scene. Every draw comes from `rng` in a fixed order.
-pub fn build_world(rng: &mut impl Rng, cfg: &SynthConfig) -> World {
+pub fn build_world(rng: &mut impl Rng, cfg: &SynthConfig, photos: &PhotoSet) -> World {
     let sc = &cfg.scene;
     let fine = fine_frequency(cfg);
     let mut objects = vec![
@@ -144,7 +150,7 @@ pub fn build_world(rng: &mut impl Rng, cfg: &SynthConfig) -> World {
             },
             material: Material {
                 specular: 0.05,
-                ..material(rng, cfg, fine, Some(1))
+                ..material(rng, cfg, photos, fine, Some(1))
             },
             casts_shadow: false,
         },
@@ -155,7 +161,7 @@ pub fn build_world(rng: &mut impl Rng, cfg: &SynthConfig) -> World {
             },
             material: Material {
                 specular: 0.05,
-                ..material(rng, cfg, fine, None)
+                ..material(rng, cfg, photos, fine, None)
             },
             casts_shadow: false,
         },
@@ -185,7 +191,7 @@ pub fn build_world(rng: &mut impl Rng, cfg: &SynthConfig) -> World {
         }
         mounds.push(Object {
             shape: Shape::Mound(Mound::new(center, radius, height, waves)),
-            material: material(rng, cfg, fine, None),
+            material: material(rng, cfg, photos, fine, None),
             casts_shadow: true,
         });
     }
@@ -223,7 +229,7 @@ pub fn build_world(rng: &mut impl Rng, cfg: &SynthConfig) -> World {
         };
         objects.push(Object {
             shape,
-            material: material(rng, cfg, fine, None),
+            material: material(rng, cfg, photos, fine, None),
             casts_shadow: true,
         });
     }

@@ -3,7 +3,8 @@
 
 use crate::config::TextureConfig;
 use crate::noise::{fbm, hash_words, mix64, unit};
-use awmvs_core::DVec3;
+use crate::photo::{PhotoMap, PhotoSet};
+use awmvs_core::{DVec2, DVec3};
 use rand::Rng;
 
 /// Hash domain of the texture-kind choice ("txkd").
@@ -49,6 +50,8 @@ pub struct Texture {
     fine_freq: f64,
     offset: DVec3,
     seed: u64,
+    /// A photograph laid over the surface instead of the pattern (`scene.textures.photo_prob`).
+    photo: Option<PhotoMap>,
 }
 
 /// A saturated-ish random colour in linear RGB (HSV with moderate saturation).
@@ -124,13 +127,15 @@ impl Texture {
                 rng.random_range(-100.0..100.0),
             ),
             seed: rng.random(),
+            photo: None,
         }
     }
 
     /// The texture with the extra kinds of `tc` applied: by a hash of its seed it becomes
-    /// weak or repetitive with the configured probabilities, and its pattern sizes are scaled
-    /// by a log-uniform factor. Unchanged when `tc` is the default.
-    pub fn restyle(mut self, tc: &TextureConfig) -> Self {
+    /// weak, repetitive or a photo from `photos` with the configured probabilities, and its
+    /// pattern sizes are scaled by a log-uniform factor. Unchanged when `tc` is the default.
+    /// `pixel_size` is one image pixel at the mean camera distance, scene units.
+    pub fn restyle(mut self, tc: &TextureConfig, photos: &PhotoSet, pixel_size: f64) -> Self {
         let rnd = |k: u64| unit(hash_words(&[self.seed, DOMAIN_TEXTURE_KIND, k]));
         let pick = rnd(0);
         let contrast = tc.weak_contrast;
@@ -157,6 +162,30 @@ impl Texture {
             };
             return self;
         }
+        if pick < tc.weak_prob + tc.repetitive_prob + tc.photo_prob
+            && let Some(photo) = photos.pick(hash_words(&[self.seed, DOMAIN_TEXTURE_KIND, 5]))
+        {
+            let [t0, t1] = tc.photo_texel_px;
+            let texel = pixel_size * t0 * (t1 / t0).powf(rnd(6));
+            let angle = std::f64::consts::TAU * rnd(7);
+            let span = DVec2::new(photo.width() as f64, photo.height() as f64);
+            let offsets = [8, 9, 10].map(|k| DVec2::new(rnd(k), rnd(k + 10)) * span * 2.0);
+            let tint = if photo.gray {
+                // A hue for grey photos: the palette colour, brightest channel at 1.
+                let c = self.palette[0];
+                c / c.max_element().max(1e-6)
+            } else {
+                DVec3::ONE
+            } * (0.7 + 0.4 * rnd(11));
+            self.photo = Some(PhotoMap {
+                photo,
+                texel,
+                rotation: DVec2::new(angle.cos(), angle.sin()),
+                offsets,
+                tint,
+            });
+            return self;
+        }
         let [f0, f1] = tc.size_factor;
         if f0 != 1.0 || f1 != 1.0 {
             let factor = f0 * (f1 / f0).powf(rnd(4));
@@ -176,9 +205,17 @@ impl Texture {
         self.pattern
     }
 
+    /// The photo laid on the surface, if any.
+    pub fn photo(&self) -> Option<&PhotoMap> {
+        self.photo.as_ref()
+    }
+
     /// Linear-RGB albedo at world point `p` on a surface with unit normal `n`, in `(0, 1]`.
     pub fn albedo(&self, p: DVec3, n: DVec3) -> DVec3 {
         let q = p + self.offset;
+        if let Some(map) = &self.photo {
+            return map.albedo(q, n).clamp(DVec3::splat(0.01), DVec3::ONE);
+        }
         if let Some(col) = self.periodic_albedo(q, n) {
             return col;
         }
@@ -300,7 +337,7 @@ mod tests {
         };
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         for _ in 0..5 {
-            let t = Texture::random(&mut rng, 60.0, None).restyle(&tc);
+            let t = Texture::random(&mut rng, 60.0, None).restyle(&tc, &PhotoSet::default(), 0.01);
             assert!(matches!(t.pattern(), Pattern::Uniform { .. }));
             let v: Vec<f64> = sample_along(&t, 0.013, 2000)
                 .iter()
@@ -325,7 +362,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let mut kinds = [0; 3];
         for _ in 0..30 {
-            let t = Texture::random(&mut rng, 60.0, None).restyle(&tc);
+            let t = Texture::random(&mut rng, 60.0, None).restyle(&tc, &PhotoSet::default(), 0.01);
             // (nominal period, shift that repeats the pattern, its direction)
             let (nominal, period, dir) = match t.pattern() {
                 Pattern::Tiles { period, .. } => {
@@ -365,16 +402,73 @@ mod tests {
     fn default_texture_config_changes_nothing_and_size_factor_scales() {
         let mut rng = ChaCha8Rng::seed_from_u64(6);
         let t = Texture::random(&mut rng, 60.0, Some(1));
-        assert_eq!(t.clone().restyle(&TextureConfig::default()), t);
-        let big = t.clone().restyle(&TextureConfig {
-            size_factor: [3.0, 3.0],
-            ..TextureConfig::default()
-        });
+        assert_eq!(
+            t.clone()
+                .restyle(&TextureConfig::default(), &PhotoSet::default(), 0.01),
+            t
+        );
+        let big = t.clone().restyle(
+            &TextureConfig {
+                size_factor: [3.0, 3.0],
+                ..TextureConfig::default()
+            },
+            &PhotoSet::default(),
+            0.01,
+        );
         let (Pattern::Checker { freq: f0 }, Pattern::Checker { freq: f1 }) =
             (t.pattern(), big.pattern())
         else {
             panic!("checker expected");
         };
         assert!((f0 / f1 - 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn photos_replace_the_pattern_with_their_probability_and_texel_range() {
+        let px: Vec<[u8; 3]> = (0..32 * 32)
+            .map(|i| [(i * 37 % 256) as u8, (i * 11 % 256) as u8, 90])
+            .collect();
+        let photos =
+            PhotoSet::from_photos(vec![crate::photo::Photo::from_srgb8(32, 32, &px).unwrap()]);
+        let tc = TextureConfig {
+            weak_prob: 0.3,
+            photo_prob: 0.4,
+            photo_texel_px: [1.0, 2.0],
+            ..TextureConfig::default()
+        };
+        let weak_only = TextureConfig {
+            weak_prob: 0.3,
+            ..TextureConfig::default()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let (mut with_photo, n) = (0, 400);
+        for _ in 0..n {
+            let t = Texture::random(&mut rng, 60.0, None);
+            let a = t.clone().restyle(&tc, &photos, 0.01);
+            let b = t.clone().restyle(&weak_only, &photos, 0.01);
+            // The weak draw is the same with or without photos.
+            assert_eq!(
+                matches!(a.pattern(), Pattern::Uniform { .. }),
+                matches!(b.pattern(), Pattern::Uniform { .. })
+            );
+            if let Some(map) = a.photo() {
+                with_photo += 1;
+                assert!(!matches!(a.pattern(), Pattern::Uniform { .. }));
+                assert!(
+                    (0.01 - 1e-12..=0.02 + 1e-12).contains(&map.texel),
+                    "{}",
+                    map.texel
+                );
+                let p = DVec3::new(0.3, -0.2, 0.1);
+                let want = map
+                    .albedo(p + a.offset, DVec3::Y)
+                    .clamp(DVec3::splat(0.01), DVec3::ONE);
+                assert!((a.albedo(p, DVec3::Y) - want).length() < 1e-12);
+            }
+            // Without photos to pick, the texture stays procedural.
+            assert!(t.restyle(&tc, &PhotoSet::default(), 0.01).photo().is_none());
+        }
+        let share = with_photo as f64 / n as f64;
+        assert!((share - 0.4).abs() < 0.08, "{share}");
     }
 }

@@ -471,3 +471,40 @@ fn bad_photo_values_are_refused_by_name() {
     assert!(SynthConfig::from_toml("[render.camera]\nvignette = 0.2\n").is_err());
     assert!(SynthConfig::from_toml("[render.light]\nkind = \"disc\"\n").is_ok());
 }
+
+#[test]
+fn photo_textures_change_the_images_but_not_the_geometry_and_a_bad_folder_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    // A noisy colour "photo" (by a hash, so the test needs no file of its own).
+    let px: Vec<[u8; 3]> = (0..48u64 * 40)
+        .map(|i| {
+            let h = awmvs_synth::noise::hash_words(&[i, 99]);
+            [h as u8, (h >> 8) as u8, (h >> 16) as u8]
+        })
+        .collect();
+    let img = RgbImage::from_vec(48, 40, px).unwrap();
+    awmvs_io::write_png_rgb8(&dir.path().join("p.png"), &img).unwrap();
+    let plain = base(21);
+    let mut photo = plain.clone();
+    photo.scene.textures.photo_prob = 1.0;
+    photo.scene.textures.photo_dir = Some(dir.path().to_path_buf());
+    let a = generate(&plain).unwrap();
+    let b = generate(&photo).unwrap();
+    assert_eq!(a.depths, b.depths, "textures must not move the geometry");
+    assert_ne!(a.images, b.images);
+    assert_eq!(
+        generate(&photo).unwrap().images,
+        b.images,
+        "not deterministic"
+    );
+    // Relative folders resolve against the config's folder; a missing one is named.
+    let mut rel = photo.clone();
+    rel.scene.textures.photo_dir = Some("p".into());
+    rel.resolve_paths(std::path::Path::new("/no/such"));
+    let e = generate(&rel).unwrap_err().to_string();
+    assert!(e.contains("/no/such/p"), "{e}");
+    let mut none = photo;
+    none.scene.textures.photo_dir = None;
+    let e = none.validate().unwrap_err().to_string();
+    assert!(e.contains("photo_dir"), "{e}");
+}

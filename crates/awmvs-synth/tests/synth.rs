@@ -2,6 +2,7 @@
 //! photometric self-test, and the files it writes.
 
 use awmvs_core::{Camera, DVec2, DVec3, DepthMap, RgbImage};
+use awmvs_synth::photo::PhotoSet;
 use awmvs_synth::scene::build_world;
 use awmvs_synth::{SynthConfig, SynthScene, generate, write_scene, write_training_set};
 use rand::SeedableRng;
@@ -155,7 +156,11 @@ fn agreement(s: &SynthScene, a: usize, b: usize, tol: f64) -> (f64, usize) {
 /// Fraction of the sampled pixels of view `a` whose GT point is exactly (1e-5 relative) the
 /// first hit of view `b`'s ray through its projection, cast in the rebuilt world.
 fn exact_agreement(s: &SynthScene, c: &SynthConfig, a: usize, b: usize) -> f64 {
-    let world = build_world(&mut ChaCha8Rng::seed_from_u64(c.seed), c);
+    let world = build_world(
+        &mut ChaCha8Rng::seed_from_u64(c.seed),
+        c,
+        &PhotoSet::default(),
+    );
     let (ca, cb) = (&s.cameras[a], &s.cameras[b]);
     let (w, h) = s.depths[a].dims();
     let (mut ok, mut n) = (0usize, 0usize);
@@ -215,7 +220,11 @@ fn gt_points_lie_on_the_true_surfaces_and_are_seen() {
     let c = cfg(9, 4, 160, 128);
     let s = generate(&c).unwrap();
     // Rebuild the world exactly as `generate` does (the world is the first thing drawn).
-    let world = build_world(&mut ChaCha8Rng::seed_from_u64(c.seed), &c);
+    let world = build_world(
+        &mut ChaCha8Rng::seed_from_u64(c.seed),
+        &c,
+        &PhotoSet::default(),
+    );
     assert!(s.gt_points.len() > 1000);
     assert_eq!(s.gt_points.len(), s.gt_colors.len());
     let mut worst = 0.0f64;

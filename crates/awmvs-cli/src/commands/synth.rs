@@ -36,6 +36,9 @@ pub struct Args {
     /// Write a training set of this many scenes (scene_0000/ …, seeds derived from --seed).
     #[arg(long)]
     pub scenes: Option<usize>,
+    /// Folder of photos for `scene.textures.photo_prob` (e.g. held-out photos for test scenes).
+    #[arg(long)]
+    pub photo_dir: Option<PathBuf>,
 }
 
 impl Args {
@@ -60,6 +63,9 @@ impl Args {
         if let Some(v) = self.depth_num {
             cfg.depth_num = v;
         }
+        if let Some(v) = &self.photo_dir {
+            cfg.scene.textures.photo_dir = Some(v.clone());
+        }
         cfg.validate()?;
         Ok(cfg)
     }
@@ -69,7 +75,10 @@ impl Args {
 pub fn load_config(path: &Path) -> Result<SynthConfig> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    SynthConfig::from_toml(&text).with_context(|| format!("in {}", path.display()))
+    let mut cfg =
+        SynthConfig::from_toml(&text).with_context(|| format!("in {}", path.display()))?;
+    cfg.resolve_paths(path.parent().unwrap_or(Path::new(".")));
+    Ok(cfg)
 }
 
 pub fn run(args: Args) -> Result<()> {
