@@ -8,15 +8,23 @@
 #
 #   AWMVS=target/release/awmvs OUT=/tmp/heldout benches/heldout_depth.sh [NAME=WEIGHTS ...]
 #
-# With no arguments it scores the built-in weights and the plane sweep.
+# With no arguments it scores the built-in weights and the plane sweep. Other photo-like scenes:
+# PHOTO_SEEDS, PHOTO_CONFIG (a synth config) and PHOTO_ARGS (more `awmvs synth` flags), e.g. the
+# photo-textured scenes with held-out photos:
+#
+#   PHOTO_SEEDS="9301 9302 9303 9304" PHOTO_CONFIG=configs/synth_phototex.toml \
+#       PHOTO_ARGS="--photo-dir data/photos/heldout" benches/heldout_depth.sh ...
 set -euo pipefail
 . "$(dirname "$0")/methods.sh"
 A=${AWMVS:-target/release/awmvs}
 OUT=${OUT:-runs/heldout_depth}
 PHOTO=${PHOTO_SEEDS:-9201 9202 9203 9204}
+PHOTO_CONFIG=${PHOTO_CONFIG:-configs/synth_photo.toml}
+read -r -a PHOTO_EXTRA <<< "${PHOTO_ARGS:-}"
+
 mkdir -p "$OUT"
 for s in $PHOTO; do
-    [ -d "$OUT/scenes/photo_s$s" ] || $A synth --config configs/synth_photo.toml --seed "$s" --out "$OUT/scenes/photo_s$s" -q >/dev/null
+    [ -d "$OUT/scenes/photo_s$s" ] || $A synth --config "$PHOTO_CONFIG" "${PHOTO_EXTRA[@]}" --seed "$s" --out "$OUT/scenes/photo_s$s" -q >/dev/null
 done
 [ -d "$OUT/scenes/default_s9001" ] || $A synth --views 5 --width 160 --height 128 --seed 9001 --out "$OUT/scenes/default_s9001" -q >/dev/null
 METHODS=("builtin=" "sweep=plane-sweep")

@@ -1,7 +1,11 @@
 //! Renders the pictures of `docs/synth.md`: one small scene with each photo-like effect alone,
 //! then with all of them (the `configs/synth_photo.toml` preset), as PNGs.
 //!
-//! `cargo run -p awmvs-synth --release --example synth_gallery -- OUTDIR`
+//! `cargo run -p awmvs-synth --release --example synth_gallery -- OUTDIR [PHOTO_DIR]`
+//!
+//! With `PHOTO_DIR` (a folder of photos, `tools/photo_textures.py`) it also renders
+//! `photo_textures.png` (`scene.textures.photo_prob = 0.6`) and `all_photos.png` (the
+//! `configs/synth_phototex.toml` preset with those photos).
 //!
 //! Single effects use a demonstration strength (stronger than the preset where the preset's
 //! would be hard to see at this size); docs/synth.md lists both.
@@ -12,6 +16,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 const PRESET: &str = include_str!("../../../configs/synth_photo.toml");
+const PHOTO_PRESET: &str = include_str!("../../../configs/synth_phototex.toml");
 
 type Edit = fn(&mut SynthConfig);
 
@@ -109,6 +114,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             write(&out.join(format!("{name}_depth.png")), &depth)?;
         }
         println!("{name}: {:.2} s", t.elapsed().as_secs_f64());
+    }
+    if let Some(dir) = std::env::args().nth(2) {
+        let mut photo = base(seed);
+        photo.scene.textures.photo_prob = 0.6;
+        photo.scene.textures.photo_dir = Some(dir.clone().into());
+        let mut all = SynthConfig {
+            seed,
+            num_views: 2,
+            ..SynthConfig::from_toml(PHOTO_PRESET)?
+        };
+        all.scene.textures.photo_dir = Some(dir.into());
+        for (name, cfg) in [("photo_textures", photo), ("all_photos", all)] {
+            let scene = generate(&cfg)?;
+            write(&out.join(format!("{name}.png")), &scene.images[0])?;
+            println!("{name}");
+        }
     }
     Ok(())
 }
