@@ -636,12 +636,14 @@ impl SynthConfig {
     }
 
     /// Makes a relative `scene.textures.photo_dir` relative to `base` (the config file's
-    /// folder).
+    /// folder), as an absolute path, so that the `synth.toml` saved beside a scene names the
+    /// same folder from anywhere.
     pub fn resolve_paths(&mut self, base: &std::path::Path) {
         if let Some(dir) = &mut self.scene.textures.photo_dir
             && dir.is_relative()
         {
-            *dir = base.join(&*dir);
+            let joined = base.join(&*dir);
+            *dir = std::path::absolute(&joined).unwrap_or(joined);
         }
     }
 

@@ -65,6 +65,7 @@ impl Args {
         }
         if let Some(v) = &self.photo_dir {
             cfg.scene.textures.photo_dir = Some(v.clone());
+            cfg.resolve_paths(Path::new("."));
         }
         cfg.validate()?;
         Ok(cfg)
