@@ -82,26 +82,50 @@ pub struct SynthScene {
     pub gt_colors: Vec<[u8; 3]>,
 }
 
+/// The photos `cfg` lays on its surfaces: those of `scene.textures.photo_dir` where
+/// `photo_prob > 0`, none otherwise.
+pub fn load_photos(cfg: &SynthConfig) -> Result<photo::PhotoSet, SynthError> {
+    match &cfg.scene.textures.photo_dir {
+        Some(dir) if cfg.scene.textures.photo_prob > 0.0 => photo::PhotoSet::load(dir),
+        _ => Ok(photo::PhotoSet::default()),
+    }
+}
+
 /// The world, cameras and per-view exposures of `cfg` (validated first), before rendering.
 pub fn build_scene(cfg: &SynthConfig) -> Result<(scene::World, Vec<Camera>, Vec<f64>), SynthError> {
     cfg.validate()?;
-    let photos = match &cfg.scene.textures.photo_dir {
-        Some(dir) if cfg.scene.textures.photo_prob > 0.0 => photo::PhotoSet::load(dir)?,
-        _ => photo::PhotoSet::default(),
-    };
+    build_scene_with(cfg, &load_photos(cfg)?)
+}
+
+/// [`build_scene`] with the photos already loaded ([`load_photos`]; `cfg` validated).
+fn build_scene_with(
+    cfg: &SynthConfig,
+    photos: &photo::PhotoSet,
+) -> Result<(scene::World, Vec<Camera>, Vec<f64>), SynthError> {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut world = scene::build_world(&mut rng, cfg, &photos);
+    let mut world = scene::build_world(&mut rng, cfg, photos);
     let cameras = rig::build_cameras(&mut rng, cfg, world.center)?;
     let exposures: Vec<f64> = (0..cfg.num_views)
         .map(|_| 1.0 + cfg.render.exposure_jitter * (2.0 * rng.random::<f64>() - 1.0))
         .collect();
-    extras::add_extras(&mut world, cfg, &cameras, &photos);
+    extras::add_extras(&mut world, cfg, &cameras, photos);
     Ok((world, cameras, exposures))
 }
 
 /// Generates a scene from `cfg` (validated first).
 pub fn generate(cfg: &SynthConfig) -> Result<SynthScene, SynthError> {
-    let (world, cameras, exposures) = build_scene(cfg)?;
+    cfg.validate()?;
+    generate_with(cfg, &load_photos(cfg)?)
+}
+
+/// [`generate`] with the photos already loaded ([`load_photos`]), for many scenes of one
+/// config; `cfg` is validated here too.
+pub fn generate_with(
+    cfg: &SynthConfig,
+    photos: &photo::PhotoSet,
+) -> Result<SynthScene, SynthError> {
+    cfg.validate()?;
+    let (world, cameras, exposures) = build_scene_with(cfg, photos)?;
     let mut images = Vec::with_capacity(cfg.num_views);
     let mut depths = Vec::with_capacity(cfg.num_views);
     for (view, (cam, &exposure)) in cameras.iter().zip(&exposures).enumerate() {

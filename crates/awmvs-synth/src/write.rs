@@ -1,7 +1,7 @@
 //! Writing scenes in the MVSNet layout with awmvs-io (every file is written atomically).
 
 use crate::config::SynthConfig;
-use crate::{SynthError, SynthScene, generate, scene_seed};
+use crate::{SynthError, SynthScene, generate_with, load_photos, scene_seed};
 use awmvs_io::layout::{mvsnet_cam_path, mvsnet_depth_path, mvsnet_image_path, mvsnet_pair_path};
 use awmvs_io::{
     DepthLine, MvsCam, PairEntry, PairList, PlyFormat, PointCloud, write_atomic, write_cam,
@@ -116,10 +116,12 @@ pub fn write_training_set(
     progress: &dyn Fn(usize),
 ) -> Result<(), SynthError> {
     cfg.validate()?;
+    // Read once: the scenes differ only in their seeds.
+    let photos = load_photos(cfg)?;
     let mut names = String::new();
     for k in 0..num_scenes {
         let scene_cfg = training_scene_config(cfg, k);
-        let scene = generate(&scene_cfg)?;
+        let scene = generate_with(&scene_cfg, &photos)?;
         let name = scene_dir_name(k);
         let dir: PathBuf = root.join(&name);
         write_scene(&scene, &dir, &scene_cfg)?;
