@@ -69,6 +69,7 @@ fn main() -> std::process::ExitCode {
     // Before any large allocation: fewer page faults for the network's tensors (awmvs-core's
     // alloc module; `AWMVS_MALLOC=system` leaves glibc as it is).
     let tuned = awmvs_core::alloc::tune_system_allocator();
+    awmvs_core::alloc::register_global(&HEAP);
     let cli = Cli::parse();
     init_logging(cli.verbose, cli.quiet);
     tracing::debug!(

@@ -212,6 +212,10 @@ pub fn predict_scene(
             }
         }
     }
+    // The network's large blocks, kept by the allocator for the next slice and view, go back
+    // to the system before fusion or the next scene.
+    drop(cache);
+    awmvs_core::alloc::release_cached_blocks();
     if done.is_empty() {
         return Err(PipelineError::Scene {
             scene: root(),
