@@ -550,7 +550,7 @@ mod tests {
                 Layout::from_size_align(big.size(), 64).unwrap(),
             ] {
                 let o = a.alloc(layout);
-                assert!(!o.is_null() && o as usize % layout.align() == 0);
+                assert!(!o.is_null() && (o as usize).is_multiple_of(layout.align()));
                 assert_eq!(a.cached_bytes(), 0);
                 a.dealloc(o, layout);
                 assert!(kept_one(a.cached_bytes(), 1, layout.size(), on));
@@ -626,7 +626,7 @@ mod tests {
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
             let r = (state >> 33) as usize;
-            if live.len() < 6 && (r % 3 != 0 || live.is_empty()) {
+            if live.len() < 6 && (!r.is_multiple_of(3) || live.is_empty()) {
                 let layout = Layout::from_size_align(sizes[r / 3 % sizes.len()], 16).unwrap();
                 live.push((unsafe { a.alloc(layout) } as usize, layout));
             } else {
