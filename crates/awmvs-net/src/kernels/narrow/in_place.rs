@@ -36,7 +36,8 @@ use crate::kernels::conv2d::Conv2dGeometry;
 const MAX_C: usize = 2;
 /// Vectors per weight-gradient strip: `9 · C · S` accumulators.
 const WEIGHT_GRAD_S: usize = 2;
-/// How far ahead in a row the prefetches reach, in vectors.
+/// How far ahead in a row the weight gradient's loads prefetch, in vectors (the forward
+/// prefetches a whole output row ahead instead: `forward_block`).
 const PREFETCH_VECTORS: usize = 24;
 
 /// Whether the in-place code runs `g` on vectors `V`: a 3x3 kernel, undilated, padded by 1
@@ -203,7 +204,11 @@ fn forward_block<V: Vector, const C: usize, const S: usize>(
     planes: &mut [&mut [f32]],
 ) -> usize {
     let (h, w) = (g.height, g.width);
-    let masks = ColumnMasks::<V>::new::<S>(w, v0, prefetch_for(x_n.len()));
+    // Large inputs: the rows `y − 1..=y + 1` were read for output rows `y − 2..y` and come
+    // from the L2; only row `y + 1` comes from memory, and it is prefetched a whole output row
+    // ahead (below), not in the loads.
+    let far = prefetch_for(x_n.len());
+    let masks = ColumnMasks::<V>::new::<S>(w, v0, false);
     let zero = V::splat(0.0);
     // `a0_before[c]`: `a_0` of vector `v0 − 1`; `a2_after[c]`: `a_2` of vector `v0 + S`.
     let (mut a0_before, mut a2_after) = ([zero; C], [zero; C]);
@@ -221,6 +226,16 @@ fn forward_block<V: Vector, const C: usize, const S: usize>(
             .map(|iy| iy * w)
     });
     for ci in 0..g.c_in {
+        // Input row `y + 2` at this block's columns, the one row output row `y + 1` reads
+        // first from memory. (`wrapping_add`: a prefetch never faults.)
+        if far && y + 2 < h {
+            let p = x_n
+                .as_ptr()
+                .wrapping_add(ci * h * w + (y + 2) * w + v0 * V::LANES);
+            for s in 0..S {
+                V::prefetch(p.wrapping_add(s * V::LANES));
+            }
+        }
         for ky in 0..3 {
             let Some(row) = rows[ky] else {
                 continue;
