@@ -520,6 +520,19 @@ mod tests {
         (n * size..=n * (size + PAGE)).contains(&kept)
     }
 
+    /// Frees the blocks `ptrs` of `layout`; then the cache holds [`BLOCK_CACHE_SLOTS`] of them.
+    fn free_kept_all(a: &CountingAlloc, ptrs: &[usize], layout: Layout) {
+        for &p in ptrs {
+            unsafe { a.dealloc(p as *mut u8, layout) };
+        }
+        assert!(kept_one(
+            a.cached_bytes(),
+            BLOCK_CACHE_SLOTS,
+            layout.size(),
+            true
+        ));
+    }
+
     #[test]
     fn freed_large_blocks_are_reused_by_size_oldest_evicted_first() {
         let on = tune_system_allocator();
@@ -582,15 +595,7 @@ mod tests {
         // Slots: one block more than the cache holds; the first one freed is the one let go.
         let n = BLOCK_CACHE_SLOTS + 1;
         let ptrs: Vec<usize> = (0..n).map(|_| unsafe { a.alloc(big) } as usize).collect();
-        for &p in &ptrs {
-            unsafe { a.dealloc(p as *mut u8, big) };
-        }
-        assert!(kept_one(
-            a.cached_bytes(),
-            BLOCK_CACHE_SLOTS,
-            big.size(),
-            true
-        ));
+        free_kept_all(&a, &ptrs, big);
         let mut again: Vec<usize> = (0..BLOCK_CACHE_SLOTS)
             .map(|_| unsafe { a.alloc(big) } as usize)
             .collect();
@@ -598,15 +603,7 @@ mod tests {
         let mut newest = ptrs[n - BLOCK_CACHE_SLOTS..].to_vec();
         newest.sort();
         assert_eq!(again, newest);
-        for &p in &again {
-            unsafe { a.dealloc(p as *mut u8, big) };
-        }
-        assert!(kept_one(
-            a.cached_bytes(),
-            BLOCK_CACHE_SLOTS,
-            big.size(),
-            true
-        ));
+        free_kept_all(&a, &again, big);
         a.release_cached();
         assert_eq!(a.cached_bytes(), 0);
         assert_eq!(a.live_bytes(), 0);

@@ -204,8 +204,8 @@ fn forward_block<V: Vector, const C: usize, const S: usize>(
     planes: &mut [&mut [f32]],
 ) -> usize {
     let (h, w) = (g.height, g.width);
-    // Large inputs: the rows `y − 1..=y + 1` were read for output rows `y − 2..y` and come
-    // from the L2; only row `y + 1` comes from memory, and it is prefetched a whole output row
+    // Large inputs: rows `y − 1` and `y` were read for the output rows before and come from
+    // the L2; only row `y + 1` comes from memory, and it was prefetched a whole output row
     // ahead (below), not in the loads.
     let far = prefetch_for(x_n.len());
     let masks = ColumnMasks::<V>::new::<S>(w, v0, false);
