@@ -29,7 +29,22 @@ impl ConvLstmCell {
     /// # Shapes
     /// `x [N, C_in, H, W]`, `h, c [N, C_h, H, W]` → `(h', c')`, both `[N, C_h, H, W]`
     pub fn forward(&self, x: Tensor<4>, h: Tensor<4>, c: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
-        let gates = crate::kernels::conv2d(&self.conv, Tensor::cat(vec![x, h], 1));
+        self.forward_parts(vec![x], h, c)
+    }
+
+    /// [`forward`](Self::forward) with the input given as channel blocks `x = cat(xs, 1)`: the
+    /// gates' conv reads `cat([..xs, h], 1)` without writing it out where our kernel can.
+    ///
+    /// # Shapes
+    /// `xs[p] [N, C_p, H, W]` with `Σ C_p = C_in`, `h, c [N, C_h, H, W]` → `(h', c')`
+    pub fn forward_parts(
+        &self,
+        mut xs: Vec<Tensor<4>>,
+        h: Tensor<4>,
+        c: Tensor<4>,
+    ) -> (Tensor<4>, Tensor<4>) {
+        xs.push(h);
+        let gates = crate::kernels::conv2d_cat(&self.conv, xs);
         crate::kernels::lstm_update(gates, c)
     }
 }

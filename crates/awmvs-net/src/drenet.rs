@@ -50,6 +50,6 @@ impl DreNet {
         let a = self.conv0_3.forward(x.clone());
         let b = self.conv1_2.forward(self.conv1_1.forward(x.clone()));
         let c = self.conv2_2.forward(self.conv2_1.forward(x));
-        crate::kernels::conv2d(&self.conv, Tensor::cat(vec![a, b, c], 1))
+        crate::kernels::conv2d_cat(&self.conv, vec![a, b, c])
     }
 }

@@ -68,9 +68,10 @@ impl HuLstm {
         }
     }
 
-    fn cell(&self, k: usize, x: Tensor<4>, state: &mut HuLstmState) -> Tensor<4> {
+    /// Cell `k` on the input `cat(xs, 1)`.
+    fn cell(&self, k: usize, xs: Vec<Tensor<4>>, state: &mut HuLstmState) -> Tensor<4> {
         let (h, c) = (state.h[k].clone(), state.c[k].clone());
-        let (h, c) = self.cell_list[k].forward(x, h, c);
+        let (h, c) = self.cell_list[k].forward_parts(xs, h, c);
         state.h[k] = h.clone();
         state.c[k] = c;
         h
@@ -82,19 +83,11 @@ impl HuLstm {
     /// `x [B, 32, H, W]` → `(logit [B, 1, H, W], h4 [B, 8, H, W])`
     pub fn step(&self, x: Tensor<4>, state: &mut HuLstmState) -> (Tensor<4>, Tensor<4>) {
         let pool = crate::kernels::max_pool2x2;
-        let h0 = self.cell(0, x, state);
-        let h1 = self.cell(1, pool(h0.clone()), state);
-        let h2 = self.cell(2, pool(h1.clone()), state);
-        let h3 = self.cell(
-            3,
-            Tensor::cat(vec![self.deconv_0.forward(h2), h1], 1),
-            state,
-        );
-        let h4 = self.cell(
-            4,
-            Tensor::cat(vec![self.deconv_1.forward(h3), h0], 1),
-            state,
-        );
+        let h0 = self.cell(0, vec![x], state);
+        let h1 = self.cell(1, vec![pool(h0.clone())], state);
+        let h2 = self.cell(2, vec![pool(h1.clone())], state);
+        let h3 = self.cell(3, vec![self.deconv_0.forward(h2), h1], state);
+        let h4 = self.cell(4, vec![self.deconv_1.forward(h3), h0], state);
         (crate::kernels::conv2d(&self.conv_0, h4.clone()), h4)
     }
 }

@@ -117,6 +117,68 @@ impl Conv2dGeometry {
     }
 }
 
+/// A convolution's input given as blocks of channels that follow one another along the channel
+/// axis (the concatenation `cat(parts, dim 1)`), read in place: the network's ConvLSTM cells and
+/// DRENet's last layer convolve such concatenations, which at 1600x1200 would each be a fresh
+/// block of 245–737 MB written once and read once.
+///
+/// # Shapes
+/// part `p`: `[N, C_p, H, W]`, all with the same `N, H, W`; together `[N, Σ C_p, H, W]`
+#[derive(Debug, Clone, Copy)]
+pub struct ChannelParts<'a> {
+    /// Each part's values and channel count.
+    parts: &'a [(&'a [f32], usize)],
+    /// Pixels of one channel plane (`H·W`).
+    plane: usize,
+}
+
+impl<'a> ChannelParts<'a> {
+    /// The parts of an input of `g`'s geometry, or `None` when their channels do not add up to
+    /// `g.c_in` or a part's length is not `N·C_p·H·W`.
+    pub fn new(g: &Conv2dGeometry, parts: &'a [(&'a [f32], usize)]) -> Option<Self> {
+        let plane = g.height * g.width;
+        let lengths_match = parts.iter().all(|&(v, c)| v.len() == g.batch * c * plane);
+        let channels: usize = parts.iter().map(|&(_, c)| c).sum();
+        (lengths_match && channels == g.c_in).then_some(Self { parts, plane })
+    }
+
+    /// Plane `ci` (of the concatenation) of batch item `n`.
+    ///
+    /// # Shapes
+    /// → `[H, W]`
+    ///
+    /// # Panics
+    /// When `ci` is not below the total channel count.
+    pub fn plane(&self, n: usize, ci: usize) -> &'a [f32] {
+        let mut c = ci;
+        for &(values, channels) in self.parts {
+            if c < channels {
+                let start = (n * channels + c) * self.plane;
+                return &values[start..start + self.plane];
+            }
+            c -= channels;
+        }
+        panic!("channel {ci} is past the parts' channels");
+    }
+
+    /// The concatenation itself, as one contiguous NCHW block.
+    ///
+    /// # Shapes
+    /// → `[N, Σ C_p, H, W]`
+    pub fn concat(&self, batch: usize) -> Vec<f32> {
+        let total: usize = self.parts.iter().map(|&(_, c)| c).sum();
+        let mut out = Vec::with_capacity(batch * total * self.plane);
+        for n in 0..batch {
+            for &(values, channels) in self.parts {
+                out.extend_from_slice(
+                    &values[n * channels * self.plane..(n + 1) * channels * self.plane],
+                );
+            }
+        }
+        out
+    }
+}
+
 /// A tile: batch item `n`, output rows `y0..y1`.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Tile {

@@ -5,18 +5,20 @@
 //! (inference, streaming) and one on `Autodiff<Flex, C>` that registers hand-written backward
 //! steps (training), keeping the inputs through burn's checkpointer like burn's own conv2d.
 
-use super::conv2d::{self as conv, Conv2dGeometry};
+use super::conv2d::{self as conv, ChannelParts, Conv2dGeometry};
 use super::cost_terms::{self as ct, GateScaleGeometry};
 use super::grid_sample::{self as gs, GridSampleGeometry};
 use super::group_norm::{self as gn, GroupNormGeometry};
 use super::lstm_gates::{self as lstm, GateGeometry};
 use super::max_pool::{self as mp, MaxPoolGeometry};
 use super::plane_grid::{self as pg, PlaneGridGeometry};
+use super::winograd;
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::{FlexTensor, Layout};
+use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Flex, backend_extension};
 use burn::tensor::{Bytes, DType, Shape};
@@ -29,6 +31,42 @@ pub trait AwmvsKernels: Backend {
     /// `x [N, C_in, H, W]`, `weight [C_out, C_in, kh, kw]`, `bias [C_out]` → `[N, C_out, H_out, W_out]`
     fn awmvs_conv2d(
         x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        dilation_h: usize,
+        dilation_w: usize,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> FloatTensor<Self>;
+
+    /// [`Self::awmvs_conv2d`] of the channel concatenation `cat([a, b], 1)`, without writing
+    /// the concatenation where the kernel can read the parts in place.
+    ///
+    /// # Shapes
+    /// `a [N, C_a, H, W]`, `b [N, C_b, H, W]`, `weight [C_out, C_a + C_b, kh, kw]`,
+    /// `bias [C_out]` → `[N, C_out, H_out, W_out]`
+    #[allow(clippy::too_many_arguments)]
+    fn awmvs_conv2d_cat2(
+        a: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        dilation_h: usize,
+        dilation_w: usize,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> FloatTensor<Self>;
+
+    /// [`Self::awmvs_conv2d_cat2`] of three parts, `cat([a, b, c], 1)`.
+    ///
+    /// # Shapes
+    /// `a, b, c [N, C_p, H, W]`, `weight [C_out, C_a + C_b + C_c, kh, kw]`, `bias [C_out]` →
+    /// `[N, C_out, H_out, W_out]`
+    #[allow(clippy::too_many_arguments)]
+    fn awmvs_conv2d_cat3(
+        a: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        c: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
         dilation_h: usize,
@@ -158,6 +196,50 @@ fn conv_forward(
     g: &Conv2dGeometry,
 ) -> FlexTensor {
     let out = conv::forward(g, &values(x), &values(weight), Some(&values(bias)));
+    let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
+    tensor(out, vec![g.batch, g.c_out, h_out, w_out])
+}
+
+/// The convolution of the concatenation of `parts` along the channels: Winograd reads the
+/// parts in place; the other kernels get the concatenation written out first.
+fn conv_cat_forward(
+    parts: &[&FlexTensor],
+    weight: &FlexTensor,
+    bias: &FlexTensor,
+    dilation: [usize; 2],
+    padding: [usize; 2],
+) -> FlexTensor {
+    let first = dims(parts[0]);
+    let part_values: Vec<_> = parts.iter().map(|p| values(p)).collect();
+    let slices: Vec<(&[f32], usize)> = part_values
+        .iter()
+        .zip(parts)
+        .map(|(v, p)| (&v[..], dims(p)[1]))
+        .collect();
+    let ws = dims(weight);
+    let g = Conv2dGeometry {
+        batch: first[0],
+        c_in: slices.iter().map(|&(_, c)| c).sum(),
+        c_out: ws[0],
+        height: first[2],
+        width: first[3],
+        kh: ws[2],
+        kw: ws[3],
+        dilation,
+        padding,
+    };
+    let Some(x) = ChannelParts::new(&g, &slices) else {
+        panic!(
+            "awmvs_conv2d_cat: parts of shapes {:?} do not make the input of {g:?}",
+            parts.iter().map(|p| dims(p)).collect::<Vec<_>>()
+        );
+    };
+    let (w, b) = (values(weight), values(bias));
+    let out = if winograd::enabled() && winograd::applies(&g) {
+        winograd::forward_parts(&g, x, &w, Some(&b))
+    } else {
+        conv::forward(&g, &x.concat(g.batch), &w, Some(&b))
+    };
     let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
     tensor(out, vec![g.batch, g.c_out, h_out, w_out])
 }
@@ -303,6 +385,35 @@ impl AwmvsKernels for Flex {
     ) -> FlexTensor {
         let g = conv_geometry(&x, &weight, [dilation_h, dilation_w], [pad_h, pad_w]);
         conv_forward(&x, &weight, &bias, &g)
+    }
+
+    fn awmvs_conv2d_cat2(
+        a: FlexTensor,
+        b: FlexTensor,
+        weight: FlexTensor,
+        bias: FlexTensor,
+        dilation_h: usize,
+        dilation_w: usize,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> FlexTensor {
+        let (dilation, padding) = ([dilation_h, dilation_w], [pad_h, pad_w]);
+        conv_cat_forward(&[&a, &b], &weight, &bias, dilation, padding)
+    }
+
+    fn awmvs_conv2d_cat3(
+        a: FlexTensor,
+        b: FlexTensor,
+        c: FlexTensor,
+        weight: FlexTensor,
+        bias: FlexTensor,
+        dilation_h: usize,
+        dilation_w: usize,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> FlexTensor {
+        let (dilation, padding) = ([dilation_h, dilation_w], [pad_h, pad_w]);
+        conv_cat_forward(&[&a, &b, &c], &weight, &bias, dilation, padding)
     }
 
     fn awmvs_grid_sample(src: FlexTensor, grid: FlexTensor) -> FlexTensor {
@@ -669,6 +780,38 @@ impl<C: CheckpointStrategy> AwmvsKernels for Autodiff<Flex, C> {
                 &g,
             )),
         }
+    }
+
+    /// Under autodiff: the concatenation and [`Self::awmvs_conv2d`], the ops training always
+    /// ran (its backward splits the input gradient among the parts).
+    fn awmvs_conv2d_cat2(
+        a: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        dilation_h: usize,
+        dilation_w: usize,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> FloatTensor<Self> {
+        let x = <Self as FloatTensorOps<Self>>::float_cat(vec![a, b], 1);
+        Self::awmvs_conv2d(x, weight, bias, dilation_h, dilation_w, pad_h, pad_w)
+    }
+
+    /// Under autodiff: the concatenation and [`Self::awmvs_conv2d`], as for two parts.
+    fn awmvs_conv2d_cat3(
+        a: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        c: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        dilation_h: usize,
+        dilation_w: usize,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> FloatTensor<Self> {
+        let x = <Self as FloatTensorOps<Self>>::float_cat(vec![a, b, c], 1);
+        Self::awmvs_conv2d(x, weight, bias, dilation_h, dilation_w, pad_h, pad_w)
     }
 
     fn awmvs_grid_sample(src: FloatTensor<Self>, grid: FloatTensor<Self>) -> FloatTensor<Self> {

@@ -97,20 +97,26 @@ fn ours(device: &Device) -> bool {
     enabled() && is_flex(device)
 }
 
-/// `conv.forward(x)` through our kernel where it applies (flex, f32, stride 1, one group, bias,
-/// explicit symmetric padding), burn's op otherwise.
-///
-/// # Shapes
-/// `x [N, C_in, H, W]` → `[N, C_out, H_out, W_out]`
-pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+/// The symmetric padding of `conv` when our kernels can run it (stride 1, one group, a bias,
+/// explicit symmetric padding); `None` otherwise.
+fn plain_padding(conv: &Conv2d) -> Option<[usize; 2]> {
     let padding = match conv.padding.clone() {
         PaddingConfig2d::Explicit(top, left, bottom, right) if top == bottom && left == right => {
             Some([top, left])
         }
         _ => None,
     };
-    let plain = conv.stride == [1, 1] && conv.groups == 1;
-    if let (Some(padding), Some(bias), true) = (padding, conv.bias.as_ref(), plain)
+    let plain = conv.stride == [1, 1] && conv.groups == 1 && conv.bias.is_some();
+    padding.filter(|_| plain)
+}
+
+/// `conv.forward(x)` through our kernel where it applies (flex, f32, stride 1, one group, bias,
+/// explicit symmetric padding), burn's op otherwise.
+///
+/// # Shapes
+/// `x [N, C_in, H, W]` → `[N, C_out, H_out, W_out]`
+pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    if let (Some(padding), Some(bias)) = (plain_padding(conv), conv.bias.as_ref())
         && let Some(out) = conv2d_tensors(
             x.clone(),
             conv.weight.val(),
@@ -122,6 +128,81 @@ pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
         return out;
     }
     conv.forward(x)
+}
+
+/// `conv2d(conv, Tensor::cat(parts, 1))`, the convolution of a channel concatenation. On flex
+/// without autodiff (inference, streaming) with two or three parts, our kernel reads the parts
+/// in place, so the concatenation is never written (at 1600x1200 the ConvLSTM cells' inputs
+/// are 245–368 MB a slice, DRENet's last input 737 MB a view). Same numbers, bit for bit.
+/// Under autodiff it is the concatenation and [`conv2d`], as before.
+///
+/// # Shapes
+/// part `p`: `[N, C_p, H, W]` → `[N, C_out, H_out, W_out]` (`C_in = Σ C_p`)
+pub fn conv2d_cat(conv: &Conv2d, parts: Vec<Tensor<4>>) -> Tensor<4> {
+    if let Some(out) = conv2d_cat_ours(conv, &parts) {
+        return out;
+    }
+    conv2d(conv, Tensor::cat(parts, 1))
+}
+
+/// [`conv2d_cat`] through the extension op, where it applies.
+fn conv2d_cat_ours(conv: &Conv2d, parts: &[Tensor<4>]) -> Option<Tensor<4>> {
+    let (padding, bias) = (plain_padding(conv)?, conv.bias.as_ref()?);
+    let first = parts.first()?;
+    if !(2..=3).contains(&parts.len()) || !ours(&first.device()) {
+        return None;
+    }
+    let [batch, _, height, width] = first.dims();
+    let same = parts.iter().all(|p| {
+        let [n, _, h, w] = p.dims();
+        (n, h, w) == (batch, height, width)
+            && p.dtype() == DType::F32
+            && p.device() == first.device()
+    });
+    let [c_out, c_in, kh, kw] = conv.weight.dims();
+    let g = Conv2dGeometry {
+        batch,
+        c_in,
+        c_out,
+        height,
+        width,
+        kh,
+        kw,
+        dilation: conv.dilation,
+        padding,
+    };
+    let channels: usize = parts.iter().map(|p| p.dims()[1]).sum();
+    if !same || channels != c_in || !g.supported() || conv.weight.val().dtype() != DType::F32 {
+        return None;
+    }
+    let weight = conv.weight.val().into_dispatch();
+    let bias = bias.val().into_dispatch();
+    let ([dh, dw], [ph, pw]) = (conv.dilation, padding);
+    let out = match parts {
+        [a, b] => <Dispatch as AwmvsKernels>::awmvs_conv2d_cat2(
+            a.clone().into_dispatch(),
+            b.clone().into_dispatch(),
+            weight,
+            bias,
+            dh,
+            dw,
+            ph,
+            pw,
+        ),
+        [a, b, c] => <Dispatch as AwmvsKernels>::awmvs_conv2d_cat3(
+            a.clone().into_dispatch(),
+            b.clone().into_dispatch(),
+            c.clone().into_dispatch(),
+            weight,
+            bias,
+            dh,
+            dw,
+            ph,
+            pw,
+        ),
+        _ => return None,
+    };
+    Some(Tensor::from_dispatch(out))
 }
 
 /// A stride-1, ungrouped conv2d with bias and symmetric zero padding through our kernel, when
@@ -461,4 +542,80 @@ pub(crate) fn test_values(len: usize, seed: u32, salt: u32, lo: f32, hi: f32) ->
             lo + (hi - lo) * ((s >> 8) as f32 / (1u32 << 24) as f32)
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::TensorData;
+
+    fn tensor(dims: [usize; 4], seed: u32, device: &Device) -> Tensor<4> {
+        let v = test_values(dims.iter().product(), seed, 91, -1.0, 1.0);
+        Tensor::from_data(TensorData::new(v, dims), device)
+    }
+
+    fn vec_of(t: Tensor<4>) -> Vec<f32> {
+        t.into_data()
+            .convert::<f32>()
+            .try_to_vec()
+            .expect("f32 data")
+    }
+
+    /// `(part channels, C_out, dilation)`: a ConvLSTM cell's gates (two parts, Winograd), the
+    /// last cell's three parts of 16, 16 and 8 (Winograd), and a dilated conv over two parts
+    /// (not Winograd: the concatenation is written out for the other kernels).
+    const CASES: [(&[usize], usize, usize); 3] =
+        [(&[32, 16], 64, 1), (&[16, 16, 8], 32, 1), (&[8, 8], 16, 2)];
+
+    #[test]
+    fn conv_of_parts_is_the_conv_of_their_concatenation_bit_for_bit() {
+        let device = Device::flex();
+        for (i, &(channels, c_out, dilation)) in CASES.iter().enumerate() {
+            let conv = crate::layers::conv2d(channels.iter().sum(), c_out, 3, dilation, &device);
+            let parts: Vec<Tensor<4>> = channels
+                .iter()
+                .enumerate()
+                .map(|(p, &c)| tensor([2, c, 9, 14], 10 * i as u32 + p as u32, &device))
+                .collect();
+            let ours = conv2d_cat_ours(&conv, &parts).expect("our kernel applies on flex");
+            let ours = vec_of(ours);
+            let cat = vec_of(conv2d(&conv, Tensor::cat(parts.clone(), 1)));
+            assert!(
+                ours == cat,
+                "case {i}: against our conv of the concatenation"
+            );
+            let burn_op = vec_of(conv.forward(Tensor::cat(parts, 1)));
+            let scale = burn_op.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            for (j, (a, b)) in ours.iter().zip(&burn_op).enumerate() {
+                assert!(
+                    (a - b).abs() <= 1e-5 * scale,
+                    "case {i}[{j}]: {a} vs burn's {b}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn conv_of_parts_under_autodiff_gives_the_concatenation_s_gradients() {
+        let device = Device::flex().autodiff();
+        let (channels, c_out, dilation) = CASES[1];
+        let conv = crate::layers::conv2d(channels.iter().sum(), c_out, 3, dilation, &device);
+        let parts: Vec<Tensor<4>> = channels
+            .iter()
+            .enumerate()
+            .map(|(p, &c)| tensor([1, c, 7, 10], 60 + p as u32, &device).require_grad())
+            .collect();
+        let dout = tensor([1, c_out, 7, 10], 70, &device);
+        let grads_of = |out: Tensor<4>| (out * dout.clone()).sum().backward();
+        let g_ours = grads_of(conv2d_cat(&conv, parts.clone()));
+        let g_cat = grads_of(conv.forward(Tensor::cat(parts.clone(), 1)));
+        for (p, part) in parts.iter().enumerate() {
+            let ours = vec_of(part.grad(&g_ours).expect("grad"));
+            let want = vec_of(part.grad(&g_cat).expect("grad"));
+            let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            for (a, b) in ours.iter().zip(&want) {
+                assert!((a - b).abs() <= 1e-5 * scale, "part {p}: {a} vs {b}");
+            }
+        }
+    }
 }

@@ -26,7 +26,7 @@
 //! `x [N, C_in, H, W]`, `weight [C_out, C_in, 3, 3]`, `bias [C_out]` →
 //! `[N, C_out, H + 2·p_h − 2, W + 2·p_w − 2]`
 
-use super::conv2d::{Conv2dGeometry, SharedMut};
+use super::conv2d::{ChannelParts, Conv2dGeometry, SharedMut};
 use gemm::Parallelism;
 use rayon::prelude::*;
 use std::cell::RefCell;
@@ -275,13 +275,33 @@ simd_fn! {
 /// # Panics
 /// When the slice lengths do not match `g`, or [`applies`] is false for `g`.
 pub fn forward(g: &Conv2dGeometry, x: &[f32], weight: &[f32], bias: Option<&[f32]>) -> Vec<f32> {
+    let parts = [(x, g.c_in)];
+    let Some(x) = ChannelParts::new(g, &parts) else {
+        panic!(
+            "winograd: x has {} values, not N·C_in·H·W for {g:?}",
+            x.len()
+        );
+    };
+    forward_parts(g, x, weight, bias)
+}
+
+/// [`forward`] on an input given as a concatenation of channel blocks, read in place (the
+/// same values, bit for bit, as `forward` on the concatenated input).
+///
+/// # Shapes
+/// `x`: the parts of `[N, C_in, H, W]`, `weight [C_out, C_in, 3, 3]`, `bias [C_out]` →
+/// `[N, C_out, H_out, W_out]`
+///
+/// # Panics
+/// When the slice lengths do not match `g`, or [`applies`] is false for `g`.
+pub fn forward_parts(
+    g: &Conv2dGeometry,
+    x: ChannelParts<'_>,
+    weight: &[f32],
+    bias: Option<&[f32]>,
+) -> Vec<f32> {
     assert!(applies(g), "winograd kernel: unsupported geometry {g:?}");
     let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
-    assert_eq!(
-        x.len(),
-        g.batch * g.c_in * g.height * g.width,
-        "winograd: x"
-    );
     assert_eq!(weight.len(), g.c_out * g.c_in * 9, "winograd: weight");
     if let Some(b) = bias {
         assert_eq!(b.len(), g.c_out, "winograd: bias");
@@ -293,7 +313,7 @@ pub fn forward(g: &Conv2dGeometry, x: &[f32], weight: &[f32], bias: Option<&[f32
     let mut out: Vec<f32> = Vec::with_capacity(len);
     let dst = SharedMut(out.as_mut_ptr());
     blocks(g).into_par_iter().for_each(|b| {
-        SCRATCH.with(|s| run_block(g, x, &u, bias, b, &mut s.borrow_mut(), dst));
+        SCRATCH.with(|s| run_block(g, &x, &u, bias, b, &mut s.borrow_mut(), dst));
     });
     // SAFETY: every one of the `len` elements was written above (see the comment there).
     unsafe { out.set_len(len) };
@@ -303,7 +323,7 @@ pub fn forward(g: &Conv2dGeometry, x: &[f32], weight: &[f32], bias: Option<&[f32
 /// One block: the input transform of its tiles, the 16 GEMMs, the output transform.
 fn run_block(
     g: &Conv2dGeometry,
-    x: &[f32],
+    x: &ChannelParts<'_>,
     u: &[f32],
     bias: Option<&[f32]>,
     b: Block,
@@ -324,12 +344,11 @@ fn run_block(
     let y4 = &mut rest[..4 * t];
 
     // Input transform: V[ξ, ci, i] for the block's tiles i = (ty − ty0)·cols + (tx − tx0).
-    let x_n = &x[b.n * g.c_in * h * w..(b.n + 1) * g.c_in * h * w];
     // Input column of tile column 0's even column (negative in the padding).
     let col0 = (2 * b.tx0) as isize - pw as isize;
     let (lo, hi) = interior(col0, w, l);
     for ci in 0..g.c_in {
-        let plane = &x_n[ci * h * w..(ci + 1) * h * w];
+        let plane = x.plane(b.n, ci);
         for ty in b.ty0..b.ty1 {
             for (r, row) in d.chunks_exact_mut(2 * l).enumerate() {
                 // Input row 2·ty + r − p_h, split into even and odd columns from 2·tx0 − p_w.
@@ -494,6 +513,52 @@ mod tests {
                 assert!((a - d).abs() <= 1e-5 * scale, "case {i}[{j}]: {a} vs {d}");
             }
         }
+    }
+
+    #[test]
+    fn parts_read_in_place_give_the_concatenation_bit_for_bit() {
+        // Batch 2 (each item's channels come from every part in turn), three parts of 16, 1
+        // and 16 channels (a one-channel plane between two wide ones), odd sizes, a block
+        // boundary inside a tile row (1203 wide).
+        for (i, &(batch, h, w)) in [(2usize, 13usize, 11usize), (1, 3, 1203)]
+            .iter()
+            .enumerate()
+        {
+            let channels = [16usize, 1, 16];
+            let g = geometry(batch, channels.iter().sum(), 17, h, w, 1);
+            let xs: Vec<Vec<f32>> = channels
+                .iter()
+                .enumerate()
+                .map(|(p, &c)| values(batch * c * h * w, 40 + p as u32))
+                .collect();
+            // The concatenation written out by hand: item n is part 0's planes of n, then
+            // part 1's, then part 2's.
+            let mut cat = Vec::new();
+            for n in 0..batch {
+                for (x, &c) in xs.iter().zip(&channels) {
+                    cat.extend_from_slice(&x[n * c * h * w..(n + 1) * c * h * w]);
+                }
+            }
+            let slices: Vec<(&[f32], usize)> =
+                xs.iter().zip(channels).map(|(x, c)| (&x[..], c)).collect();
+            let parts = ChannelParts::new(&g, &slices).expect("parts");
+            assert!(parts.concat(batch) == cat, "case {i}: concat");
+            let wt = values(17 * g.c_in * 9, 50);
+            let b = values(17, 51);
+            let ours = forward_parts(&g, parts, &wt, Some(&b));
+            assert!(ours == forward(&g, &cat, &wt, Some(&b)), "case {i}: values");
+        }
+        // Parts that do not make the input are refused.
+        let g = geometry(1, 32, 16, 4, 4, 1);
+        let x = values(16 * 16, 1);
+        assert!(
+            ChannelParts::new(&g, &[(&x, 16), (&x, 15)]).is_none(),
+            "31 channels"
+        );
+        assert!(
+            ChannelParts::new(&g, &[(&x, 16), (&x[1..], 16)]).is_none(),
+            "short part"
+        );
     }
 
     #[test]
