@@ -16,6 +16,7 @@ use crate::drenet::{DreNet, FEATURE_CHANNELS};
 use crate::feature_cache::FeatureCache;
 use crate::gate::GateNet;
 use crate::hu_lstm::{HuLstm, HuLstmState};
+use crate::kernels::SampleSource;
 use crate::offset_head::{OffsetHead, OffsetRange, OffsetRing, bound_offset};
 use crate::warp::WarpGeometry;
 use awmvs_core::Camera;
@@ -37,8 +38,8 @@ pub(crate) struct Sweep {
     pub(crate) dims: BatchDims,
     /// `[B, 32, H, W]`
     reference: Tensor<4>,
-    /// One `[B, 32, H, W]` map per source view.
-    sources: Vec<Tensor<4>>,
+    /// One `[B, 32, H, W]` map per source view, prepared for sampling at every slice.
+    sources: Vec<SampleSource>,
     /// One geometry (B pairs: each item's reference and that source) per source view.
     geometry: Vec<WarpGeometry>,
 }
@@ -83,7 +84,11 @@ impl Sweep {
                 .reshape([b, v, c, h, w]);
             (0..v).map(|i| view(&all, i, c)).collect()
         };
-        let sources = feats.split_off(1);
+        let sources = feats
+            .split_off(1)
+            .into_iter()
+            .map(SampleSource::new)
+            .collect();
         let reference = feats.swap_remove(0);
         let geometry = (1..v)
             .map(|i| {
@@ -117,7 +122,7 @@ impl Sweep {
         let depth = depths.clone().narrow(1, d, 1).reshape([self.dims.batch]);
         let mut acc = CostAccumulator::new(mode, gatenet, self.reference.clone());
         for (src, geometry) in self.sources.iter().zip(&self.geometry) {
-            acc.add(geometry.warp(src.clone(), depth.clone()));
+            acc.add(geometry.warp_source(src, depth.clone()));
         }
         acc.finish()
     }

@@ -81,6 +81,21 @@ pub trait AwmvsKernels: Backend {
     /// `src [N, C, H_in, W_in]`, `grid [N, H, W, 2]` → `[N, C, H, W]`
     fn awmvs_grid_sample(src: FloatTensor<Self>, grid: FloatTensor<Self>) -> FloatTensor<Self>;
 
+    /// `src` copied channel-last, for many [`Self::awmvs_grid_sample_channels_last`] calls.
+    ///
+    /// # Shapes
+    /// `src [N, C, H, W]` → `[N, H, W, C]`
+    fn awmvs_channels_last(src: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    /// [`Self::awmvs_grid_sample`] of a source already copied channel-last.
+    ///
+    /// # Shapes
+    /// `src_t [N, H_in, W_in, C]`, `grid [N, H, W, 2]` → `[N, C, H, W]`
+    fn awmvs_grid_sample_channels_last(
+        src_t: FloatTensor<Self>,
+        grid: FloatTensor<Self>,
+    ) -> FloatTensor<Self>;
+
     /// The ConvLSTM cell state `c' = σ(f)·c + σ(i)·tanh(g)`.
     ///
     /// # Shapes
@@ -263,6 +278,20 @@ fn grid_forward(src: &FlexTensor, grid: &FlexTensor) -> FlexTensor {
     tensor(out, vec![g.batch, g.channels, g.h_out, g.w_out])
 }
 
+/// The geometry of sampling the channel-last `src_t [N, H_in, W_in, C]` at `grid`.
+fn grid_geometry_channels_last(src_t: &FlexTensor, grid: &FlexTensor) -> GridSampleGeometry {
+    let s = dims(src_t);
+    let gr = dims(grid);
+    GridSampleGeometry {
+        batch: s[0],
+        channels: s[3],
+        h_in: s[1],
+        w_in: s[2],
+        h_out: gr[1],
+        w_out: gr[2],
+    }
+}
+
 fn gate_geometry(gates: &FlexTensor, state: &FlexTensor) -> GateGeometry {
     let s = dims(state);
     debug_assert_eq!(dims(gates)[1], 4 * s[1]);
@@ -418,6 +447,28 @@ impl AwmvsKernels for Flex {
 
     fn awmvs_grid_sample(src: FlexTensor, grid: FlexTensor) -> FlexTensor {
         grid_forward(&src, &grid)
+    }
+
+    fn awmvs_channels_last(src: FlexTensor) -> FlexTensor {
+        let s = dims(&src);
+        let g = GridSampleGeometry {
+            batch: s[0],
+            channels: s[1],
+            h_in: s[2],
+            w_in: s[3],
+            h_out: s[2],
+            w_out: s[3],
+        };
+        tensor(
+            gs::channels_last(&g, &values(&src)),
+            vec![s[0], s[2], s[3], s[1]],
+        )
+    }
+
+    fn awmvs_grid_sample_channels_last(src_t: FlexTensor, grid: FlexTensor) -> FlexTensor {
+        let g = grid_geometry_channels_last(&src_t, &grid);
+        let out = gs::forward_channels_last(&g, &values(&src_t), &values(&grid));
+        tensor(out, vec![g.batch, g.channels, g.h_out, g.w_out])
     }
 
     fn awmvs_lstm_cell_state(gates: FlexTensor, c: FlexTensor) -> FlexTensor {
@@ -830,6 +881,20 @@ impl<C: CheckpointStrategy> AwmvsKernels for Autodiff<Flex, C> {
                 prep.finish(grid_forward(src.primitive(), grid.primitive()))
             }
         }
+    }
+
+    /// Under autodiff: a permuted view (the gradient flows through burn's permute).
+    fn awmvs_channels_last(src: FloatTensor<Self>) -> FloatTensor<Self> {
+        <Self as FloatTensorOps<Self>>::float_permute(src, &[0, 2, 3, 1])
+    }
+
+    /// Under autodiff: the view permuted back and [`Self::awmvs_grid_sample`].
+    fn awmvs_grid_sample_channels_last(
+        src_t: FloatTensor<Self>,
+        grid: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        let src = <Self as FloatTensorOps<Self>>::float_permute(src_t, &[0, 3, 1, 2]);
+        Self::awmvs_grid_sample(src, grid)
     }
 
     fn awmvs_lstm_cell_state(gates: FloatTensor<Self>, c: FloatTensor<Self>) -> FloatTensor<Self> {

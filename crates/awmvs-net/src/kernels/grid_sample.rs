@@ -131,24 +131,66 @@ simd_fn! {
     }
 }
 
-/// Samples `src` at `grid`. The source is first copied channel-last (once per batch item), so
+/// Pixels per job of [`channels_last`].
+const CHANNELS_LAST_PX: usize = 1 << 14;
+
+/// `src` copied channel-last, in parallel over runs of pixels: what [`forward`] does first,
+/// for callers that sample one source many times (the sweep's source features, once per pass
+/// instead of once per slice).
+///
+/// # Shapes
+/// `src [N, C, H_in, W_in]` → `[N, H_in, W_in, C]`
+pub fn channels_last(g: &GridSampleGeometry, src: &[f32]) -> Vec<f32> {
+    let (plane_in, c) = (g.h_in * g.w_in, g.channels);
+    assert_eq!(src.len(), g.batch * c * plane_in, "grid_sample: src");
+    let mut src_t = vec![0.0f32; src.len()];
+    if c == 0 || plane_in == 0 {
+        return src_t;
+    }
+    src_t
+        .par_chunks_mut(c * CHANNELS_LAST_PX)
+        .enumerate()
+        .for_each(|(job, dst)| {
+            // A job's run of pixels may pass the end of a batch item's planes: it is cut
+            // there and goes on at the next item's first pixel.
+            let mut p = job * CHANNELS_LAST_PX;
+            let mut out = dst;
+            while !out.is_empty() {
+                let (n, start) = (p / plane_in, p % plane_in);
+                let len = (out.len() / c).min(plane_in - start);
+                let s = &src[n * c * plane_in..(n + 1) * c * plane_in];
+                let (head, rest) = out.split_at_mut(len * c);
+                to_channels_last(s, c, plane_in, start, len, head);
+                out = rest;
+                p += len;
+            }
+        });
+    src_t
+}
+
+/// Samples `src` at `grid`. The source is first copied channel-last ([`channels_last`]), so
 /// that each tap of a point reads its `C` values in a row; each output row is then computed
-/// channel-last in a buffer and written into the `C` planes.
+/// channel-last in a buffer and written into the `C` planes ([`forward_channels_last`]).
 ///
 /// # Shapes
 /// `src [N, C, H_in, W_in]`, `grid [N, H, W, 2]` → `[N, C, H, W]`
 pub fn forward(g: &GridSampleGeometry, src: &[f32], grid: &[f32]) -> Vec<f32> {
     check(g, src, grid);
+    forward_channels_last(g, &channels_last(g, src), grid)
+}
+
+/// [`forward`] on a source already copied channel-last ([`channels_last`]); the same values,
+/// bit for bit.
+///
+/// # Shapes
+/// `src_t [N, H_in, W_in, C]`, `grid [N, H, W, 2]` → `[N, C, H, W]`
+pub fn forward_channels_last(g: &GridSampleGeometry, src_t: &[f32], grid: &[f32]) -> Vec<f32> {
+    check(g, src_t, grid);
     let (plane_in, plane_out, c) = (g.h_in * g.w_in, g.h_out * g.w_out, g.channels);
     let mut out = vec![0.0f32; g.batch * c * plane_out];
     if out.is_empty() || plane_in == 0 {
         return out;
     }
-    let mut src_t = vec![0.0f32; src.len()];
-    src_t
-        .par_chunks_mut(c * plane_in)
-        .zip(src.par_chunks(c * plane_in))
-        .for_each(|(dst, s)| to_channels_last(s, c, plane_in, 0, plane_in, dst));
     let dst = SharedMut(out.as_mut_ptr());
     (0..g.batch * g.h_out).into_par_iter().for_each_init(
         || vec![0.0f32; c * g.w_out],
@@ -300,6 +342,38 @@ mod tests {
             s += wgt * plane[cy as usize * w + cx as usize] as f64;
         }
         s
+    }
+
+    #[test]
+    fn channels_last_copies_match_the_definition_across_jobs_and_items() {
+        // 130x129 = 16,770 pixels: more than one job's run, which then passes the end of
+        // batch item 0 and goes on in item 1; 1, 8 and 11 channels (full 8x8 blocks, a
+        // remainder, none).
+        let (h, w) = (130, 129);
+        for channels in [1, 8, 11] {
+            let g = GridSampleGeometry {
+                batch: 2,
+                channels,
+                h_in: h,
+                w_in: w,
+                h_out: 1,
+                w_out: 1,
+            };
+            let plane = h * w;
+            let src = values(2 * channels * plane, channels as u32, -1.0, 1.0);
+            let t = channels_last(&g, &src);
+            for n in 0..2 {
+                for p in 0..plane {
+                    for c in 0..channels {
+                        assert_eq!(
+                            t[(n * plane + p) * channels + c],
+                            src[(n * channels + c) * plane + p],
+                            "C = {channels}, item {n}, pixel {p}, channel {c}"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

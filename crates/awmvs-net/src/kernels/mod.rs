@@ -360,6 +360,61 @@ pub fn grid_sample_bilinear_zeros(src: Tensor<4>, grid: Tensor<4>) -> Tensor<4> 
     src.grid_sample_2d(grid, options)
 }
 
+/// A source map to be sampled at many grids, as by [`grid_sample_bilinear_zeros`]. On flex
+/// without autodiff (inference, streaming) it is copied channel-last once, here, where the
+/// kernel would copy it at every call: the sweep samples each source view's features once a
+/// slice, and at 1600x1200 each copy is a 245 MB block. Same numbers, bit for bit.
+#[derive(Debug, Clone)]
+pub struct SampleSource {
+    /// `[N, C, H, W]`, or `[N, H, W, C]` when `channels_last`.
+    tensor: Tensor<4>,
+    channels_last: bool,
+}
+
+impl SampleSource {
+    /// # Shapes
+    /// `src [N, C, H, W]`
+    pub fn new(src: Tensor<4>) -> Self {
+        let device = src.device();
+        let [n, c, h, w] = src.dims();
+        if ours(&device) && !device.is_autodiff() && src.dtype() == DType::F32 && n * c * h * w > 0
+        {
+            let tensor = Tensor::from_dispatch(<Dispatch as AwmvsKernels>::awmvs_channels_last(
+                src.into_dispatch(),
+            ));
+            return Self {
+                tensor,
+                channels_last: true,
+            };
+        }
+        Self {
+            tensor: src,
+            channels_last: false,
+        }
+    }
+
+    /// `grid_sample_bilinear_zeros(src, grid)`.
+    ///
+    /// # Shapes
+    /// `grid [N, H, W, 2]` → `[N, C, H, W]`
+    pub fn sample(&self, grid: Tensor<4>) -> Tensor<4> {
+        if !self.channels_last {
+            return grid_sample_bilinear_zeros(self.tensor.clone(), grid);
+        }
+        let [n, ..] = self.tensor.dims();
+        let [n_grid, _, _, two] = grid.dims();
+        if grid.dtype() == DType::F32 && n == n_grid && two == 2 {
+            return Tensor::from_dispatch(
+                <Dispatch as AwmvsKernels>::awmvs_grid_sample_channels_last(
+                    self.tensor.clone().into_dispatch(),
+                    grid.into_dispatch(),
+                ),
+            );
+        }
+        grid_sample_bilinear_zeros(self.tensor.clone().permute([0, 3, 1, 2]), grid)
+    }
+}
+
 /// `max_pool2d(x, 2x2, stride 2)` (`floor` sizes) through our kernel on flex (f32), burn's op
 /// otherwise.
 ///
@@ -593,6 +648,44 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn a_source_copied_channel_last_once_samples_as_the_kernel_does() {
+        // Batch 2, odd sizes, grid points inside, on the border and outside.
+        let grid_of = |device: &Device| {
+            let v = test_values(2 * 5 * 6 * 2, 3, 17, -1.3, 1.3);
+            Tensor::<4>::from_data(TensorData::new(v, [2, 5, 6, 2]), device)
+        };
+        let device = Device::flex();
+        let src = tensor([2, 19, 7, 9], 1, &device);
+        let source = SampleSource::new(src.clone());
+        assert!(
+            source.channels_last,
+            "flex without autodiff: copied channel-last"
+        );
+        for k in 0..2 {
+            let grid = grid_of(&device).mul_scalar(1.0 - 0.3 * k as f64);
+            let want = vec_of(grid_sample_bilinear_zeros(src.clone(), grid.clone()));
+            assert!(vec_of(source.sample(grid)) == want, "grid {k}");
+        }
+        // Under autodiff: planar, and the gradient flows back to the source.
+        let device = Device::flex().autodiff();
+        let src = tensor([2, 19, 7, 9], 1, &device).require_grad();
+        let source = SampleSource::new(src.clone());
+        assert!(!source.channels_last, "autodiff: left planar");
+        let dout = tensor([2, 19, 5, 6], 4, &device);
+        let g_ours = (source.sample(grid_of(&device)) * dout.clone())
+            .sum()
+            .backward();
+        let g_want = (grid_sample_bilinear_zeros(src.clone(), grid_of(&device)) * dout)
+            .sum()
+            .backward();
+        let (a, b) = (
+            src.grad(&g_ours).expect("grad"),
+            src.grad(&g_want).expect("grad"),
+        );
+        assert!(vec_of(a) == vec_of(b), "source gradient");
     }
 
     #[test]
