@@ -32,8 +32,9 @@ impl ConvLstmCell {
         self.forward_parts(vec![x], h, c)
     }
 
-    /// [`forward`](Self::forward) with the input given as channel blocks `x = cat(xs, 1)`: the
-    /// gates' conv reads `cat([..xs, h], 1)` without writing it out where our kernel can.
+    /// [`forward`](Self::forward) with the input given as channel blocks `x = cat(xs, 1)`: at
+    /// inference neither `cat([..xs, h], 1)` nor the gates are written out where our kernel
+    /// can ([`crate::kernels::conv_lstm_cat`]).
     ///
     /// # Shapes
     /// `xs[p] [N, C_p, H, W]` with `Σ C_p = C_in`, `h, c [N, C_h, H, W]` → `(h', c')`
@@ -44,7 +45,6 @@ impl ConvLstmCell {
         c: Tensor<4>,
     ) -> (Tensor<4>, Tensor<4>) {
         xs.push(h);
-        let gates = crate::kernels::conv2d_cat(&self.conv, xs);
-        crate::kernels::lstm_update(gates, c)
+        crate::kernels::conv_lstm_cat(&self.conv, xs, c)
     }
 }

@@ -81,6 +81,40 @@ pub trait AwmvsKernels: Backend {
     /// `src [N, C, H_in, W_in]`, `grid [N, H, W, 2]` → `[N, C, H, W]`
     fn awmvs_grid_sample(src: FloatTensor<Self>, grid: FloatTensor<Self>) -> FloatTensor<Self>;
 
+    /// A ConvLSTM step on the input `cat([a, h], 1)`: the gates `conv(cat, weight) + bias`
+    /// (stride 1, dilation 1), then `c' = σ(f)·c + σ(i)·tanh(g)` and `h' = σ(o)·tanh(c')`,
+    /// without writing the gates out where the kernel can. Returns `(h', c')`.
+    ///
+    /// # Shapes
+    /// `a [N, C_a, H, W]`, `h [N, C, H, W]`, `c [N, C, H_out, W_out]`,
+    /// `weight [4C, C_a + C, kh, kw]`, `bias [4C]` → `(h', c')`, both `[N, C, H_out, W_out]`
+    fn awmvs_conv_lstm2(
+        a: FloatTensor<Self>,
+        h: FloatTensor<Self>,
+        c: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>);
+
+    /// [`Self::awmvs_conv_lstm2`] on the input `cat([a, b, h], 1)`.
+    ///
+    /// # Shapes
+    /// `a [N, C_a, H, W]`, `b [N, C_b, H, W]`, `h [N, C, H, W]`, `c [N, C, H_out, W_out]`,
+    /// `weight [4C, C_a + C_b + C, kh, kw]`, `bias [4C]` → `(h', c')`
+    #[allow(clippy::too_many_arguments)]
+    fn awmvs_conv_lstm3(
+        a: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        h: FloatTensor<Self>,
+        c: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>);
+
     /// `src` copied channel-last, for many [`Self::awmvs_grid_sample_channels_last`] calls.
     ///
     /// # Shapes
@@ -224,25 +258,13 @@ fn conv_cat_forward(
     dilation: [usize; 2],
     padding: [usize; 2],
 ) -> FlexTensor {
-    let first = dims(parts[0]);
     let part_values: Vec<_> = parts.iter().map(|p| values(p)).collect();
     let slices: Vec<(&[f32], usize)> = part_values
         .iter()
         .zip(parts)
         .map(|(v, p)| (&v[..], dims(p)[1]))
         .collect();
-    let ws = dims(weight);
-    let g = Conv2dGeometry {
-        batch: first[0],
-        c_in: slices.iter().map(|&(_, c)| c).sum(),
-        c_out: ws[0],
-        height: first[2],
-        width: first[3],
-        kh: ws[2],
-        kw: ws[3],
-        dilation,
-        padding,
-    };
+    let g = cat_geometry(parts, &slices, weight, dilation, padding);
     let Some(x) = ChannelParts::new(&g, &slices) else {
         panic!(
             "awmvs_conv2d_cat: parts of shapes {:?} do not make the input of {g:?}",
@@ -257,6 +279,71 @@ fn conv_cat_forward(
     };
     let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
     tensor(out, vec![g.batch, g.c_out, h_out, w_out])
+}
+
+/// The ConvLSTM step on the concatenation of `parts` (the input's and `h`): Winograd with the
+/// gate arithmetic block by block where it applies, the convolution and the two gate kernels
+/// otherwise. Returns `(h', c')`.
+fn conv_lstm_forward(
+    parts: &[&FlexTensor],
+    c: &FlexTensor,
+    weight: &FlexTensor,
+    bias: &FlexTensor,
+    padding: [usize; 2],
+) -> (FlexTensor, FlexTensor) {
+    let part_values: Vec<_> = parts.iter().map(|p| values(p)).collect();
+    let slices: Vec<(&[f32], usize)> = part_values
+        .iter()
+        .zip(parts)
+        .map(|(v, p)| (&v[..], dims(p)[1]))
+        .collect();
+    let g = cat_geometry(parts, &slices, weight, [1, 1], padding);
+    let state = dims(c);
+    let fused = winograd::enabled()
+        && winograd::applies(&g)
+        && g.c_out == 4 * state[1]
+        && state
+            == [
+                g.batch,
+                g.c_out / 4,
+                g.h_out().unwrap_or(0),
+                g.w_out().unwrap_or(0),
+            ];
+    if !fused {
+        let gates = conv_cat_forward(parts, weight, bias, [1, 1], padding);
+        let c_next = lstm_cell_state(&gates, c);
+        let h_next = lstm_hidden(&gates, &c_next);
+        return (h_next, c_next);
+    }
+    let Some(x) = ChannelParts::new(&g, &slices) else {
+        panic!("awmvs_conv_lstm: parts do not make the input of {g:?}");
+    };
+    let (w, b) = (values(weight), values(bias));
+    let (c_next, h_next) = winograd::forward_lstm(&g, x, &w, Some(&b), &values(c));
+    (tensor(h_next, state.clone()), tensor(c_next, state))
+}
+
+/// The geometry of a convolution of `weight` over the concatenation of `parts`.
+fn cat_geometry(
+    parts: &[&FlexTensor],
+    slices: &[(&[f32], usize)],
+    weight: &FlexTensor,
+    dilation: [usize; 2],
+    padding: [usize; 2],
+) -> Conv2dGeometry {
+    let first = dims(parts[0]);
+    let ws = dims(weight);
+    Conv2dGeometry {
+        batch: first[0],
+        c_in: slices.iter().map(|&(_, c)| c).sum(),
+        c_out: ws[0],
+        height: first[2],
+        width: first[3],
+        kh: ws[2],
+        kw: ws[3],
+        dilation,
+        padding,
+    }
 }
 
 fn grid_geometry(src: &FlexTensor, grid: &FlexTensor) -> GridSampleGeometry {
@@ -447,6 +534,31 @@ impl AwmvsKernels for Flex {
 
     fn awmvs_grid_sample(src: FlexTensor, grid: FlexTensor) -> FlexTensor {
         grid_forward(&src, &grid)
+    }
+
+    fn awmvs_conv_lstm2(
+        a: FlexTensor,
+        h: FlexTensor,
+        c: FlexTensor,
+        weight: FlexTensor,
+        bias: FlexTensor,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> (FlexTensor, FlexTensor) {
+        conv_lstm_forward(&[&a, &h], &c, &weight, &bias, [pad_h, pad_w])
+    }
+
+    fn awmvs_conv_lstm3(
+        a: FlexTensor,
+        b: FlexTensor,
+        h: FlexTensor,
+        c: FlexTensor,
+        weight: FlexTensor,
+        bias: FlexTensor,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> (FlexTensor, FlexTensor) {
+        conv_lstm_forward(&[&a, &b, &h], &c, &weight, &bias, [pad_h, pad_w])
     }
 
     fn awmvs_channels_last(src: FlexTensor) -> FlexTensor {
@@ -883,6 +995,34 @@ impl<C: CheckpointStrategy> AwmvsKernels for Autodiff<Flex, C> {
         }
     }
 
+    /// Under autodiff: the concatenation, [`Self::awmvs_conv2d`] and the two gate ops, the
+    /// ops training always ran.
+    fn awmvs_conv_lstm2(
+        a: FloatTensor<Self>,
+        h: FloatTensor<Self>,
+        c: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        conv_lstm_tracked::<C>(vec![a, h], c, weight, bias, [pad_h, pad_w])
+    }
+
+    /// Under autodiff: as [`Self::awmvs_conv_lstm2`].
+    fn awmvs_conv_lstm3(
+        a: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        h: FloatTensor<Self>,
+        c: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        conv_lstm_tracked::<C>(vec![a, b, h], c, weight, bias, [pad_h, pad_w])
+    }
+
     /// Under autodiff: a permuted view (the gradient flows through burn's permute).
     fn awmvs_channels_last(src: FloatTensor<Self>) -> FloatTensor<Self> {
         <Self as FloatTensorOps<Self>>::float_permute(src, &[0, 2, 3, 1])
@@ -986,4 +1126,25 @@ impl<C: CheckpointStrategy> AwmvsKernels for Autodiff<Flex, C> {
             )),
         }
     }
+}
+
+/// The ConvLSTM step under autodiff from the tracked ops: the concatenation, the gates'
+/// convolution and the two gate kernels. Returns `(h', c')`.
+fn conv_lstm_tracked<C: CheckpointStrategy>(
+    parts: Vec<FloatTensor<Autodiff<Flex, C>>>,
+    c: FloatTensor<Autodiff<Flex, C>>,
+    weight: FloatTensor<Autodiff<Flex, C>>,
+    bias: FloatTensor<Autodiff<Flex, C>>,
+    padding: [usize; 2],
+) -> (
+    FloatTensor<Autodiff<Flex, C>>,
+    FloatTensor<Autodiff<Flex, C>>,
+) {
+    type Ad<C> = Autodiff<Flex, C>;
+    let x = <Ad<C> as FloatTensorOps<Ad<C>>>::float_cat(parts, 1);
+    let gates =
+        <Ad<C> as AwmvsKernels>::awmvs_conv2d(x, weight, bias, 1, 1, padding[0], padding[1]);
+    let c_next = <Ad<C> as AwmvsKernels>::awmvs_lstm_cell_state(gates.clone(), c);
+    let h_next = <Ad<C> as AwmvsKernels>::awmvs_lstm_hidden(gates, c_next.clone());
+    (h_next, c_next)
 }

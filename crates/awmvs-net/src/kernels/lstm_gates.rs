@@ -69,8 +69,8 @@ impl GateGeometry {
 }
 
 simd_fn! {
-    /// One plane of [`cell_state`].
-    fn cell_state_plane(dst: &mut [f32], gi: &[f32], gf: &[f32], gg: &[f32], cp: &[f32]) {
+    /// One plane of [`cell_state`] (or any run of its pixels).
+    pub(super) fn cell_state_plane(dst: &mut [f32], gi: &[f32], gf: &[f32], gg: &[f32], cp: &[f32]) {
         for ((((d, &i), &f), &gv), &cv) in dst.iter_mut().zip(gi).zip(gf).zip(gg).zip(cp) {
             *d = sigmoid(f) * cv + sigmoid(i) * tanh(gv);
         }
@@ -78,8 +78,8 @@ simd_fn! {
 }
 
 simd_fn! {
-    /// One plane of [`hidden`].
-    fn hidden_plane(dst: &mut [f32], go: &[f32], cp: &[f32]) {
+    /// One plane of [`hidden`] (or any run of its pixels).
+    pub(super) fn hidden_plane(dst: &mut [f32], go: &[f32], cp: &[f32]) {
         for ((d, &o), &cv) in dst.iter_mut().zip(go).zip(cp) {
             *d = sigmoid(o) * tanh(cv);
         }

@@ -13,10 +13,10 @@
 /// cached by std): one binary that uses AVX-512 where it exists and still runs where it does
 /// not. For elementwise loops the compiler vectorises; the GEMMs dispatch on their own (`gemm`).
 macro_rules! simd_fn {
-    ($(#[$m:meta])* fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
         $(#[$m])*
         #[allow(clippy::too_many_arguments)]
-        fn $name($($arg: $ty),*) $(-> $ret)? {
+        $vis fn $name($($arg: $ty),*) $(-> $ret)? {
             #[inline(always)]
             #[allow(clippy::too_many_arguments)]
             fn body($($arg: $ty),*) $(-> $ret)? $body
@@ -145,9 +145,11 @@ pub fn conv2d_cat(conv: &Conv2d, parts: Vec<Tensor<4>>) -> Tensor<4> {
     conv2d(conv, Tensor::cat(parts, 1))
 }
 
-/// [`conv2d_cat`] through the extension op, where it applies.
-fn conv2d_cat_ours(conv: &Conv2d, parts: &[Tensor<4>]) -> Option<Tensor<4>> {
-    let (padding, bias) = (plain_padding(conv)?, conv.bias.as_ref()?);
+/// The geometry of `conv` over the concatenation of `parts` when our kernels run it: flex,
+/// two or three f32 parts of one batch and size whose channels add up to the layer's input, a
+/// plain layer ([`plain_padding`]) and a supported geometry.
+fn cat_geometry(conv: &Conv2d, parts: &[Tensor<4>]) -> Option<Conv2dGeometry> {
+    let padding = plain_padding(conv)?;
     let first = parts.first()?;
     if !(2..=3).contains(&parts.len()) || !ours(&first.device()) {
         return None;
@@ -172,12 +174,16 @@ fn conv2d_cat_ours(conv: &Conv2d, parts: &[Tensor<4>]) -> Option<Tensor<4>> {
         padding,
     };
     let channels: usize = parts.iter().map(|p| p.dims()[1]).sum();
-    if !same || channels != c_in || !g.supported() || conv.weight.val().dtype() != DType::F32 {
-        return None;
-    }
+    let f32_weights = conv.weight.val().dtype() == DType::F32;
+    (same && channels == c_in && g.supported() && f32_weights).then_some(g)
+}
+
+/// [`conv2d_cat`] through the extension op, where it applies.
+fn conv2d_cat_ours(conv: &Conv2d, parts: &[Tensor<4>]) -> Option<Tensor<4>> {
+    let g = cat_geometry(conv, parts)?;
     let weight = conv.weight.val().into_dispatch();
-    let bias = bias.val().into_dispatch();
-    let ([dh, dw], [ph, pw]) = (conv.dilation, padding);
+    let bias = conv.bias.as_ref()?.val().into_dispatch();
+    let ([dh, dw], [ph, pw]) = (g.dilation, g.padding);
     let out = match parts {
         [a, b] => <Dispatch as AwmvsKernels>::awmvs_conv2d_cat2(
             a.clone().into_dispatch(),
@@ -203,6 +209,61 @@ fn conv2d_cat_ours(conv: &Conv2d, parts: &[Tensor<4>]) -> Option<Tensor<4>> {
         _ => return None,
     };
     Some(Tensor::from_dispatch(out))
+}
+
+/// One ConvLSTM step, `lstm_update(conv2d_cat(conv, parts), c)` with `parts` the cell's input
+/// blocks and its `h` last. On flex without autodiff, where Winograd runs the gates' conv, the
+/// gate arithmetic is applied block by block and the gates `[N, 4C, H, W]` are never written
+/// out (nor the concatenation). Same numbers, bit for bit. Returns `(h', c')`.
+///
+/// # Shapes
+/// part `p`: `[N, C_p, H, W]`, `c [N, C, H_out, W_out]` → `(h', c')`, both `[N, C, H_out, W_out]`
+pub fn conv_lstm_cat(conv: &Conv2d, parts: Vec<Tensor<4>>, c: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
+    if let Some(out) = conv_lstm_cat_ours(conv, &parts, &c) {
+        return out;
+    }
+    lstm_update(conv2d_cat(conv, parts), c)
+}
+
+/// [`conv_lstm_cat`] through the extension op, where it applies.
+fn conv_lstm_cat_ours(
+    conv: &Conv2d,
+    parts: &[Tensor<4>],
+    c: &Tensor<4>,
+) -> Option<(Tensor<4>, Tensor<4>)> {
+    let g = cat_geometry(conv, parts)?;
+    let state = [g.batch, g.c_out / 4, g.h_out()?, g.w_out()?];
+    let fits = g.c_out % 4 == 0 && c.dims() == state && c.dtype() == DType::F32;
+    if !fits || g.dilation != [1, 1] {
+        return None;
+    }
+    let weight = conv.weight.val().into_dispatch();
+    let bias = conv.bias.as_ref()?.val().into_dispatch();
+    let [ph, pw] = g.padding;
+    let c = c.clone().into_dispatch();
+    let (h, c) = match parts {
+        [a, h] => <Dispatch as AwmvsKernels>::awmvs_conv_lstm2(
+            a.clone().into_dispatch(),
+            h.clone().into_dispatch(),
+            c,
+            weight,
+            bias,
+            ph,
+            pw,
+        ),
+        [a, b, h] => <Dispatch as AwmvsKernels>::awmvs_conv_lstm3(
+            a.clone().into_dispatch(),
+            b.clone().into_dispatch(),
+            h.clone().into_dispatch(),
+            c,
+            weight,
+            bias,
+            ph,
+            pw,
+        ),
+        _ => return None,
+    };
+    Some((Tensor::from_dispatch(h), Tensor::from_dispatch(c)))
 }
 
 /// A stride-1, ungrouped conv2d with bias and symmetric zero padding through our kernel, when
@@ -686,6 +747,59 @@ mod tests {
             src.grad(&g_want).expect("grad"),
         );
         assert!(vec_of(a) == vec_of(b), "source gradient");
+    }
+
+    #[test]
+    fn a_conv_lstm_step_of_parts_is_the_cell_s_ops_bit_for_bit() {
+        // The first cell's shape (two parts), the last one's (three), batch 2, odd sizes.
+        let cases: [(&[usize], usize); 2] = [(&[32, 16], 16), (&[16, 16, 8], 8)];
+        for (i, &(channels, state)) in cases.iter().enumerate() {
+            let dev = Device::flex();
+            let conv = crate::layers::conv2d(channels.iter().sum(), 4 * state, 3, 1, &dev);
+            let parts: Vec<Tensor<4>> = channels
+                .iter()
+                .enumerate()
+                .map(|(p, &c)| tensor([2, c, 9, 13], 80 + 10 * i as u32 + p as u32, &dev))
+                .collect();
+            let c = tensor([2, state, 9, 13], 99, &dev);
+            let (h, c_next) = conv_lstm_cat_ours(&conv, &parts, &c).expect("our kernel applies");
+            let (h_want, c_want) = lstm_update(conv2d(&conv, Tensor::cat(parts, 1)), c);
+            assert!(vec_of(c_next) == vec_of(c_want), "case {i}: c'");
+            assert!(vec_of(h) == vec_of(h_want), "case {i}: h'");
+        }
+    }
+
+    #[test]
+    fn conv_lstm_steps_under_autodiff_give_the_cell_s_gradients() {
+        let dev = Device::flex().autodiff();
+        let conv = crate::layers::conv2d(40, 32, 3, 1, &dev);
+        let parts: Vec<Tensor<4>> = [16, 16, 8]
+            .iter()
+            .enumerate()
+            .map(|(p, &c)| tensor([1, c, 6, 7], 110 + p as u32, &dev).require_grad())
+            .collect();
+        let c = tensor([1, 8, 6, 7], 120, &dev).require_grad();
+        let (dh, dc) = (
+            tensor([1, 8, 6, 7], 121, &dev),
+            tensor([1, 8, 6, 7], 122, &dev),
+        );
+        let loss = |(h, c_next): (Tensor<4>, Tensor<4>)| {
+            (h * dh.clone()).sum() + (c_next * dc.clone()).sum()
+        };
+        let g_ours = loss(conv_lstm_cat(&conv, parts.clone(), c.clone())).backward();
+        let g_want = loss(lstm_update(
+            conv.forward(Tensor::cat(parts.clone(), 1)),
+            c.clone(),
+        ))
+        .backward();
+        for (what, t) in parts.iter().chain([&c]).enumerate() {
+            let ours = vec_of(t.grad(&g_ours).expect("grad"));
+            let want = vec_of(t.grad(&g_want).expect("grad"));
+            let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            for (a, b) in ours.iter().zip(&want) {
+                assert!((a - b).abs() <= 1e-5 * scale, "input {what}: {a} vs {b}");
+            }
+        }
     }
 
     #[test]

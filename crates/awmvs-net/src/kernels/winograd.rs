@@ -27,6 +27,7 @@
 //! `[N, C_out, H + 2·p_h − 2, W + 2·p_w − 2]`
 
 use super::conv2d::{ChannelParts, Conv2dGeometry, SharedMut};
+use super::lstm_gates;
 use gemm::Parallelism;
 use rayon::prelude::*;
 use std::cell::RefCell;
@@ -157,6 +158,8 @@ struct Scratch {
     v: Vec<f32>,
     m: Vec<f32>,
     rows: Vec<f32>,
+    /// A block's gates, `[4C, rows, width]`, for [`forward_lstm`].
+    gates: Vec<f32>,
 }
 
 thread_local! {
@@ -306,18 +309,97 @@ pub fn forward_parts(
     if let Some(b) = bias {
         assert_eq!(b.len(), g.c_out, "winograd: bias");
     }
-    let u = transform_weights(g.c_out, g.c_in, weight);
     let len = g.batch * g.c_out * h_out * w_out;
     // Not zeroed: the blocks write every element once (each output pixel lies in exactly one
     // tile; the tests compare every element with the direct kernel).
     let mut out: Vec<f32> = Vec::with_capacity(len);
-    let dst = SharedMut(out.as_mut_ptr());
-    blocks(g).into_par_iter().for_each(|b| {
-        SCRATCH.with(|s| run_block(g, &x, &u, bias, b, &mut s.borrow_mut(), dst));
-    });
+    run(
+        g,
+        x,
+        weight,
+        bias,
+        BlockOut::Store(SharedMut(out.as_mut_ptr())),
+    );
     // SAFETY: every one of the `len` elements was written above (see the comment there).
     unsafe { out.set_len(len) };
     out
+}
+
+/// A ConvLSTM cell's step with its gates' convolution by Winograd and the gate arithmetic
+/// applied block by block, so that the gates `[N, 4C, H, W]` are never written out: each
+/// block's gates stay in the thread's buffer, and only `c'` and `h'` reach memory (at
+/// 1600x1200 the first cell's gates are a 491 MB block a slice). The same values, bit for
+/// bit, as [`forward_parts`] followed by `lstm_gates::cell_state` and `lstm_gates::hidden`.
+///
+/// # Shapes
+/// `x`: the parts of `[N, C_in, H, W]` (the cell's input and `h`), `weight [4C, C_in, 3, 3]`,
+/// `bias [4C]`, `c [N, C, H_out, W_out]` → `(c', h')`, both `[N, C, H_out, W_out]`
+///
+/// # Panics
+/// When the slice lengths do not match `g`, `C_out` is not a multiple of 4, or [`applies`]
+/// is false for `g`.
+pub fn forward_lstm(
+    g: &Conv2dGeometry,
+    x: ChannelParts<'_>,
+    weight: &[f32],
+    bias: Option<&[f32]>,
+    c: &[f32],
+) -> (Vec<f32>, Vec<f32>) {
+    assert!(applies(g), "winograd kernel: unsupported geometry {g:?}");
+    assert_eq!(
+        g.c_out % 4,
+        0,
+        "winograd lstm: C_out = {} is not 4·C",
+        g.c_out
+    );
+    let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
+    let len = g.batch * (g.c_out / 4) * h_out * w_out;
+    assert_eq!(c.len(), len, "winograd lstm: c");
+    // Not zeroed: every pixel of every state plane is written once, by the block holding it.
+    let (mut c_next, mut h_next) = (
+        Vec::<f32>::with_capacity(len),
+        Vec::<f32>::with_capacity(len),
+    );
+    let out = BlockOut::Lstm {
+        c_prev: c,
+        c_next: SharedMut(c_next.as_mut_ptr()),
+        h_next: SharedMut(h_next.as_mut_ptr()),
+    };
+    run(g, x, weight, bias, out);
+    // SAFETY: every one of the `len` elements of both was written above.
+    unsafe {
+        c_next.set_len(len);
+        h_next.set_len(len);
+    }
+    (c_next, h_next)
+}
+
+/// Where the blocks' outputs go.
+#[derive(Clone, Copy)]
+enum BlockOut<'a> {
+    /// The NCHW output `[N, C_out, H_out, W_out]`.
+    Store(SharedMut),
+    /// The thread's gate buffer, then the ConvLSTM update from `c_prev` into `c_next` and
+    /// `h_next` (all `[N, C_out / 4, H_out, W_out]`).
+    Lstm {
+        c_prev: &'a [f32],
+        c_next: SharedMut,
+        h_next: SharedMut,
+    },
+}
+
+/// The weights' transform, then every block in parallel.
+fn run(
+    g: &Conv2dGeometry,
+    x: ChannelParts<'_>,
+    weight: &[f32],
+    bias: Option<&[f32]>,
+    out: BlockOut<'_>,
+) {
+    let u = transform_weights(g.c_out, g.c_in, weight);
+    blocks(g).into_par_iter().for_each(|b| {
+        SCRATCH.with(|s| run_block(g, &x, &u, bias, b, &mut s.borrow_mut(), out));
+    });
 }
 
 /// One block: the input transform of its tiles, the 16 GEMMs, the output transform.
@@ -328,7 +410,7 @@ fn run_block(
     bias: Option<&[f32]>,
     b: Block,
     s: &mut Scratch,
-    dst: SharedMut,
+    out: BlockOut<'_>,
 ) {
     let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
     let (h, w) = (g.height, g.width);
@@ -412,41 +494,106 @@ fn run_block(
         }
     }
 
-    // Output transform and bias, into the NCHW output.
-    for co in 0..g.c_out {
-        output_transform(&s.m[co * t..], g.c_out * t, t, y4);
-        let bias_co = bias.map_or(0.0, |bv| bv[co]);
-        let (y00, rest) = y4.split_at(t);
-        let (y01, rest) = rest.split_at(t);
-        let (y10, y11) = rest.split_at(t);
-        for ty in b.ty0..b.ty1 {
-            let i0 = (ty - b.ty0) * cols;
-            for (r, (ya, yb)) in [(y00, y01), (y10, y11)].into_iter().enumerate() {
-                let oy = 2 * ty + r;
-                if oy >= h_out {
-                    break;
-                }
-                let row = ((b.n * g.c_out + co) * h_out + oy) * w_out;
-                // Whole pairs, contiguous: a vectorisable interleave.
-                let pairs = ((w_out - 2 * b.tx0) / 2).min(cols);
-                let (ya_p, yb_p) = (&ya[i0..i0 + pairs], &yb[i0..i0 + pairs]);
-                // SAFETY: pixels (oy, 2·tx0 .. 2·(tx0 + pairs)) lie inside row oy of (n, co) of
-                // `out` and belong to this block alone.
+    // Output transform and bias: into the NCHW output, or into the gate buffer and from it
+    // through the ConvLSTM update.
+    // Output rows 2·ty0 .. 2·ty0 + rows and columns 2·tx0 .. 2·tx0 + width are the block's.
+    let rows = (2 * (b.ty1 - b.ty0)).min(h_out - 2 * b.ty0);
+    let width = (2 * cols).min(w_out - 2 * b.tx0);
+    match out {
+        BlockOut::Store(dst) => {
+            for co in 0..g.c_out {
+                output_transform(&s.m[co * t..], g.c_out * t, t, y4);
+                let bias_co = bias.map_or(0.0, |bv| bv[co]);
+                let start = ((b.n * g.c_out + co) * h_out + 2 * b.ty0) * w_out + 2 * b.tx0;
+                // SAFETY: the block's rows and columns of plane (n, co) lie inside `out` and
+                // belong to this block alone; row r starts at `start + r·W_out`.
                 unsafe {
-                    let p = dst.ptr().add(row + 2 * b.tx0);
-                    for j in 0..pairs {
-                        p.add(2 * j).write(ya_p[j] + bias_co);
-                        p.add(2 * j + 1).write(yb_p[j] + bias_co);
-                    }
+                    write_channel(y4, t, b, rows, width, bias_co, dst.ptr().add(start), w_out)
+                };
+            }
+        }
+        BlockOut::Lstm {
+            c_prev,
+            c_next,
+            h_next,
+        } => {
+            let plane = rows * width;
+            grow(&mut s.gates, g.c_out * plane);
+            for co in 0..g.c_out {
+                output_transform(&s.m[co * t..], g.c_out * t, t, y4);
+                let bias_co = bias.map_or(0.0, |bv| bv[co]);
+                // SAFETY: `gates` holds `C_out` planes of `rows·width` (grown above).
+                unsafe {
+                    let p = s.gates.as_mut_ptr().add(co * plane);
+                    write_channel(y4, t, b, rows, width, bias_co, p, width);
                 }
-                if pairs < cols {
+            }
+            let state = g.c_out / 4;
+            for k in 0..state {
+                let gate = |q: usize, r: usize| {
+                    let o = ((q * state + k) * rows + r) * width;
+                    &s.gates[o..o + width]
+                };
+                for r in 0..rows {
+                    let at = ((b.n * state + k) * h_out + 2 * b.ty0 + r) * w_out + 2 * b.tx0;
+                    let cp = &c_prev[at..at + width];
+                    // SAFETY: row 2·ty0 + r, columns 2·tx0 .. + width of state plane (n, k)
+                    // lie inside `c_next` and `h_next` and are this block's alone.
+                    let (cn, hn) = unsafe {
+                        (
+                            std::slice::from_raw_parts_mut(c_next.ptr().add(at), width),
+                            std::slice::from_raw_parts_mut(h_next.ptr().add(at), width),
+                        )
+                    };
+                    lstm_gates::cell_state_plane(cn, gate(0, r), gate(1, r), gate(3, r), cp);
+                    lstm_gates::hidden_plane(hn, gate(2, r), cn);
+                }
+            }
+        }
+    }
+}
+
+/// Writes one output channel of block `b`, bias added, from the four quadrants `y4` of its
+/// `t` tiles: pixel `(2·ty0 + r, 2·tx0 + x)` goes to `dst + r·stride + x`, for the block's
+/// `rows` rows and `width` columns (the parts of edge tiles outside the output are dropped).
+///
+/// # Safety
+/// `dst + r·stride + x` must be valid for writes for every `r < rows`, `x < width`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn write_channel(
+    y4: &[f32],
+    t: usize,
+    b: Block,
+    rows: usize,
+    width: usize,
+    bias_co: f32,
+    dst: *mut f32,
+    stride: usize,
+) {
+    let cols = b.cols();
+    let (y00, rest) = y4.split_at(t);
+    let (y01, rest) = rest.split_at(t);
+    let (y10, y11) = rest.split_at(t);
+    // Whole pairs, contiguous: a vectorisable interleave.
+    let pairs = width / 2;
+    for ty in b.ty0..b.ty1 {
+        let i0 = (ty - b.ty0) * cols;
+        for (r, (ya, yb)) in [(y00, y01), (y10, y11)].into_iter().enumerate() {
+            let row = 2 * (ty - b.ty0) + r;
+            if row >= rows {
+                break;
+            }
+            let (ya_p, yb_p) = (&ya[i0..i0 + pairs], &yb[i0..i0 + pairs]);
+            // SAFETY: columns 0..width of row `row` (the caller's promise).
+            unsafe {
+                let p = dst.add(row * stride);
+                for j in 0..pairs {
+                    p.add(2 * j).write(ya_p[j] + bias_co);
+                    p.add(2 * j + 1).write(yb_p[j] + bias_co);
+                }
+                if 2 * pairs < width {
                     // The last tile column's single pixel (odd W_out).
-                    // SAFETY: pixel (oy, 2·(tx0 + pairs)) < W_out, this block's alone.
-                    unsafe {
-                        dst.ptr()
-                            .add(row + 2 * (b.tx0 + pairs))
-                            .write(ya[i0 + pairs] + bias_co);
-                    }
+                    p.add(2 * pairs).write(ya[i0 + pairs] + bias_co);
                 }
             }
         }
@@ -559,6 +706,46 @@ mod tests {
             ChannelParts::new(&g, &[(&x, 16), (&x[1..], 16)]).is_none(),
             "short part"
         );
+    }
+
+    #[test]
+    fn the_lstm_epilogue_gives_the_gate_kernels_values_bit_for_bit() {
+        use crate::kernels::lstm_gates::{self, GateGeometry};
+        // Batch 2 with padding 1, and padding 0 (the state is 2 smaller than the input each
+        // way); odd output sizes (edge tiles half outside); a 1203-wide row (two blocks in a
+        // tile row); several rows per block.
+        for (i, &(batch, h, w, p)) in [(2, 13, 11, 1), (1, 9, 14, 0), (1, 3, 1203, 1)]
+            .iter()
+            .enumerate()
+        {
+            let (state, channels) = (8usize, [24usize, 8]);
+            let g = geometry(batch, 32, 4 * state, h, w, p);
+            let (h_out, w_out) = (g.h_out().unwrap(), g.w_out().unwrap());
+            let xs: Vec<Vec<f32>> = channels
+                .iter()
+                .enumerate()
+                .map(|(k, &c)| values(batch * c * h * w, 60 + k as u32))
+                .collect();
+            let slices: Vec<(&[f32], usize)> =
+                xs.iter().zip(channels).map(|(x, c)| (&x[..], c)).collect();
+            let parts = ChannelParts::new(&g, &slices).expect("parts");
+            let wt = values(4 * state * 32 * 9, 70);
+            let b = values(4 * state, 71);
+            let c = values(batch * state * h_out * w_out, 72);
+            let (c_next, h_next) = forward_lstm(&g, parts, &wt, Some(&b), &c);
+            let gates = forward_parts(&g, parts, &wt, Some(&b));
+            let gg = GateGeometry {
+                batch,
+                channels: state,
+                pixels: h_out * w_out,
+            };
+            let c_want = lstm_gates::cell_state(&gg, &gates, &c);
+            assert!(c_next == c_want, "case {i}: c'");
+            assert!(
+                h_next == lstm_gates::hidden(&gg, &gates, &c_want),
+                "case {i}: h'"
+            );
+        }
     }
 
     #[test]
