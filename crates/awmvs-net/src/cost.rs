@@ -4,6 +4,7 @@
 //! alive at once: at full resolution that is what bounds inference memory.
 
 use crate::gate::GateNet;
+use crate::kernels::SampleSource;
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 
@@ -23,7 +24,14 @@ pub enum CostMode {
 /// # Shapes
 /// `reference [B, C, H, W]`, `warped [B, C, H, W]` → `[B, C, H, W]`
 pub fn gated_term(gate: &GateNet, reference: Tensor<4>, warped: Tensor<4>) -> Tensor<4> {
-    let sq = crate::kernels::sq_diff(warped, reference);
+    gated_term_of(gate, crate::kernels::sq_diff(warped, reference))
+}
+
+/// [`gated_term`] of the squared difference `sq`.
+///
+/// # Shapes
+/// `sq [B, C, H, W]` → `[B, C, H, W]`
+fn gated_term_of(gate: &GateNet, sq: Tensor<4>) -> Tensor<4> {
     let weight = gate.forward(sq.clone());
     crate::kernels::gate_scale(sq, weight)
 }
@@ -73,6 +81,23 @@ impl<'a> CostAccumulator<'a> {
                 add_to(&mut self.sum_sq, warped.clone() * warped.clone());
                 add_to(&mut self.sum, warped);
             }
+        }
+    }
+
+    /// Adds one source view sampled at `grid`: as [`add`](Self::add) of `source.sample(grid)`,
+    /// but for the gated cost the samples' squared difference from the reference comes out of
+    /// the sampling pass itself ([`SampleSource::sample_sq_diff`]).
+    ///
+    /// # Shapes
+    /// `grid [B, H, W, 2]`
+    pub fn add_sampled(&mut self, source: &SampleSource, grid: Tensor<4>) {
+        match self.mode {
+            CostMode::Gated => {
+                self.sources += 1;
+                let sq = source.sample_sq_diff(grid, self.reference.clone());
+                add_to(&mut self.sum, gated_term_of(self.gate, sq));
+            }
+            CostMode::Variance => self.add(source.sample(grid)),
         }
     }
 

@@ -122,7 +122,7 @@ impl Sweep {
         let depth = depths.clone().narrow(1, d, 1).reshape([self.dims.batch]);
         let mut acc = CostAccumulator::new(mode, gatenet, self.reference.clone());
         for (src, geometry) in self.sources.iter().zip(&self.geometry) {
-            acc.add(geometry.warp_source(src, depth.clone()));
+            acc.add_sampled(src, geometry.grid(depth.clone()));
         }
         acc.finish()
     }

@@ -169,14 +169,6 @@ impl WarpGeometry {
         sample_bilinear_zeros(src, self.grid(depth))
     }
 
-    /// [`warp`](Self::warp) of a source prepared for many slices.
-    ///
-    /// # Shapes
-    /// `src [N, C, H, W]`, `depth [N]` → `[N, C, H, W]`
-    pub fn warp_source(&self, src: &crate::kernels::SampleSource, depth: Tensor<1>) -> Tensor<4> {
-        src.sample(self.grid(depth))
-    }
-
     /// `(height, width)` of the reference grid.
     pub fn size(&self) -> (usize, usize) {
         (self.height, self.width)

@@ -109,6 +109,14 @@ simd_fn! {
 }
 
 simd_fn! {
+    fn gate_scale_plane_in_place(sq: &mut [f32], w: &[f32]) {
+        for (s, &wv) in sq.iter_mut().zip(w) {
+            *s *= wv + 1.0;
+        }
+    }
+}
+
+simd_fn! {
     fn gate_scale_backward_plane(d_sq: &mut [f32], d_w: &mut [f32], sq: &[f32], w: &[f32], g: &[f32]) {
         let n = g.len();
         let (d_sq, d_w, sq, w) = (&mut d_sq[..n], &mut d_w[..n], &sq[..n], &w[..n]);
@@ -140,6 +148,25 @@ pub fn gate_scale(g: &GateScaleGeometry, sq: &[f32], w: &[f32]) -> Vec<f32> {
             gate_scale_plane(d, s, &w[n * g.pixels..(n + 1) * g.pixels]);
         });
     out
+}
+
+/// [`gate_scale`] in place: `sq ← sq · (1 + w)` (for a `sq` no one else holds; the same
+/// values, bit for bit).
+///
+/// # Shapes
+/// `sq [N, C, P]`, `w [N, 1, P]`
+///
+/// # Panics
+/// When the lengths do not match `g`.
+pub fn gate_scale_in_place(g: &GateScaleGeometry, sq: &mut [f32], w: &[f32]) {
+    g.check(sq, w);
+    if g.pixels == 0 {
+        return;
+    }
+    sq.par_chunks_mut(g.pixels).enumerate().for_each(|(nc, d)| {
+        let n = nc / g.channels.max(1);
+        gate_scale_plane_in_place(d, &w[n * g.pixels..(n + 1) * g.pixels]);
+    });
 }
 
 /// The gradients of [`gate_scale`]: `d_sq = g·(1 + w)` and `d_w = Σ_c g·sq` (channels summed
@@ -227,6 +254,9 @@ mod tests {
             values(2 * 3 * 29, 6),
         );
         let out = gate_scale(&g, &sq, &w);
+        let mut in_place = sq.clone();
+        gate_scale_in_place(&g, &mut in_place, &w);
+        assert!(in_place == out, "in place: the same values");
         let (d_sq, d_w) = gate_scale_backward(&g, &sq, &w, &dy);
         for n in 0..2 {
             for p in 0..29 {

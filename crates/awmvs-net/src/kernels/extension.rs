@@ -130,6 +130,16 @@ pub trait AwmvsKernels: Backend {
         grid: FloatTensor<Self>,
     ) -> FloatTensor<Self>;
 
+    /// `(sample − reference)²` of [`Self::awmvs_grid_sample_channels_last`]'s samples.
+    ///
+    /// # Shapes
+    /// `src_t [N, H_in, W_in, C]`, `grid [N, H, W, 2]`, `reference [N, C, H, W]` → `[N, C, H, W]`
+    fn awmvs_sq_diff_channels_last(
+        src_t: FloatTensor<Self>,
+        grid: FloatTensor<Self>,
+        reference: FloatTensor<Self>,
+    ) -> FloatTensor<Self>;
+
     /// The ConvLSTM cell state `c' = σ(f)·c + σ(i)·tanh(g)`.
     ///
     /// # Shapes
@@ -583,6 +593,17 @@ impl AwmvsKernels for Flex {
         tensor(out, vec![g.batch, g.channels, g.h_out, g.w_out])
     }
 
+    fn awmvs_sq_diff_channels_last(
+        src_t: FlexTensor,
+        grid: FlexTensor,
+        reference: FlexTensor,
+    ) -> FlexTensor {
+        let g = grid_geometry_channels_last(&src_t, &grid);
+        let out =
+            gs::sq_diff_channels_last(&g, &values(&src_t), &values(&grid), &values(&reference));
+        tensor(out, vec![g.batch, g.channels, g.h_out, g.w_out])
+    }
+
     fn awmvs_lstm_cell_state(gates: FlexTensor, c: FlexTensor) -> FlexTensor {
         lstm_cell_state(&gates, &c)
     }
@@ -610,7 +631,15 @@ impl AwmvsKernels for Flex {
         sq_diff_forward(&a, &b)
     }
 
-    fn awmvs_gate_scale(sq: FlexTensor, w: FlexTensor) -> FlexTensor {
+    /// In place where `sq` is held by no one else (at inference, the gated cost's `sq` once
+    /// the gate has read it).
+    fn awmvs_gate_scale(mut sq: FlexTensor, w: FlexTensor) -> FlexTensor {
+        let g = gate_scale_geometry(&sq);
+        let whole = sq.layout().contiguous_offsets() == Some((0, g.batch * g.channels * g.pixels));
+        if whole && let Some(buf) = sq.try_storage_mut::<f32>() {
+            ct::gate_scale_in_place(&g, &mut buf[..g.batch * g.channels * g.pixels], &values(&w));
+            return sq;
+        }
         gate_scale_forward(&sq, &w)
     }
 
@@ -1035,6 +1064,17 @@ impl<C: CheckpointStrategy> AwmvsKernels for Autodiff<Flex, C> {
     ) -> FloatTensor<Self> {
         let src = <Self as FloatTensorOps<Self>>::float_permute(src_t, &[0, 3, 1, 2]);
         Self::awmvs_grid_sample(src, grid)
+    }
+
+    /// Under autodiff: the view permuted back, [`Self::awmvs_grid_sample`] and
+    /// [`Self::awmvs_sq_diff`].
+    fn awmvs_sq_diff_channels_last(
+        src_t: FloatTensor<Self>,
+        grid: FloatTensor<Self>,
+        reference: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        let warped = Self::awmvs_grid_sample_channels_last(src_t, grid);
+        Self::awmvs_sq_diff(warped, reference)
     }
 
     fn awmvs_lstm_cell_state(gates: FloatTensor<Self>, c: FloatTensor<Self>) -> FloatTensor<Self> {

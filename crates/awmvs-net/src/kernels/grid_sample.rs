@@ -185,6 +185,36 @@ pub fn forward(g: &GridSampleGeometry, src: &[f32], grid: &[f32]) -> Vec<f32> {
 /// # Shapes
 /// `src_t [N, H_in, W_in, C]`, `grid [N, H, W, 2]` → `[N, C, H, W]`
 pub fn forward_channels_last(g: &GridSampleGeometry, src_t: &[f32], grid: &[f32]) -> Vec<f32> {
+    sample_channels_last(g, src_t, grid, None)
+}
+
+/// `(sample − reference)²` of [`forward_channels_last`]'s samples, in the same pass (the gated
+/// cost's squared difference, `cost_terms::sq_diff`, without the samples written out first).
+/// The same values, bit for bit.
+///
+/// # Shapes
+/// `src_t [N, H_in, W_in, C]`, `grid [N, H, W, 2]`, `reference [N, C, H, W]` → `[N, C, H, W]`
+pub fn sq_diff_channels_last(
+    g: &GridSampleGeometry,
+    src_t: &[f32],
+    grid: &[f32],
+    reference: &[f32],
+) -> Vec<f32> {
+    assert_eq!(
+        reference.len(),
+        g.batch * g.channels * g.h_out * g.w_out,
+        "grid_sample: reference"
+    );
+    sample_channels_last(g, src_t, grid, Some(reference))
+}
+
+/// The samples, or their squared differences from `reference`.
+fn sample_channels_last(
+    g: &GridSampleGeometry,
+    src_t: &[f32],
+    grid: &[f32],
+    reference: Option<&[f32]>,
+) -> Vec<f32> {
     check(g, src_t, grid);
     let (plane_in, plane_out, c) = (g.h_in * g.w_in, g.h_out * g.w_out, g.channels);
     let mut out = vec![0.0f32; g.batch * c * plane_out];
@@ -212,8 +242,20 @@ pub fn forward_channels_last(g: &GridSampleGeometry, src_t: &[f32], grid: &[f32]
                         g.w_out,
                     )
                 };
-                for (o, v) in row.iter_mut().zip(block[ch..].iter().step_by(c)) {
-                    *o = *v;
+                let samples = block[ch..].iter().step_by(c);
+                match reference {
+                    None => {
+                        for (o, v) in row.iter_mut().zip(samples) {
+                            *o = *v;
+                        }
+                    }
+                    Some(r) => {
+                        let at = (n * c + ch) * plane_out + y * g.w_out;
+                        for ((o, v), r) in row.iter_mut().zip(samples).zip(&r[at..at + g.w_out]) {
+                            let diff = *v - *r;
+                            *o = diff * diff;
+                        }
+                    }
                 }
             }
         },
@@ -342,6 +384,25 @@ mod tests {
             s += wgt * plane[cy as usize * w + cx as usize] as f64;
         }
         s
+    }
+
+    #[test]
+    fn squared_differences_come_out_of_the_sampling_pass_bit_for_bit() {
+        let g = GridSampleGeometry {
+            batch: 2,
+            channels: 5,
+            h_in: 7,
+            w_in: 9,
+            h_out: 4,
+            w_out: 6,
+        };
+        let src = values(2 * 5 * 7 * 9, 1, -1.0, 1.0);
+        let grid = values(2 * 4 * 6 * 2, 2, -1.2, 1.2);
+        let reference = values(2 * 5 * 4 * 6, 3, -1.0, 1.0);
+        let src_t = channels_last(&g, &src);
+        let sq = sq_diff_channels_last(&g, &src_t, &grid, &reference);
+        let warped = forward(&g, &src, &grid);
+        assert!(sq == crate::kernels::cost_terms::sq_diff(&warped, &reference));
     }
 
     #[test]

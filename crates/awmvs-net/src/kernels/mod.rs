@@ -474,6 +474,31 @@ impl SampleSource {
         }
         grid_sample_bilinear_zeros(self.tensor.clone().permute([0, 3, 1, 2]), grid)
     }
+
+    /// `sq_diff(self.sample(grid), reference)`, in one pass where the source is channel-last
+    /// (the samples are never written out). Same numbers, bit for bit.
+    ///
+    /// # Shapes
+    /// `grid [N, H, W, 2]`, `reference [N, C, H, W]` → `[N, C, H, W]`
+    pub fn sample_sq_diff(&self, grid: Tensor<4>, reference: Tensor<4>) -> Tensor<4> {
+        let [n, h_in, w_in, c] = self.tensor.dims();
+        let [n_grid, h, w, two] = grid.dims();
+        let fused = self.channels_last
+            && grid.dtype() == DType::F32
+            && reference.dtype() == DType::F32
+            && n == n_grid
+            && two == 2
+            && reference.dims() == [n, c, h, w]
+            && h_in * w_in > 0;
+        if fused {
+            return Tensor::from_dispatch(<Dispatch as AwmvsKernels>::awmvs_sq_diff_channels_last(
+                self.tensor.clone().into_dispatch(),
+                grid.into_dispatch(),
+                reference.into_dispatch(),
+            ));
+        }
+        sq_diff(self.sample(grid), reference)
+    }
 }
 
 /// `max_pool2d(x, 2x2, stride 2)` (`floor` sizes) through our kernel on flex (f32), burn's op
@@ -725,10 +750,17 @@ mod tests {
             source.channels_last,
             "flex without autodiff: copied channel-last"
         );
+        let reference = tensor([2, 19, 5, 6], 2, &device);
         for k in 0..2 {
             let grid = grid_of(&device).mul_scalar(1.0 - 0.3 * k as f64);
-            let want = vec_of(grid_sample_bilinear_zeros(src.clone(), grid.clone()));
-            assert!(vec_of(source.sample(grid)) == want, "grid {k}");
+            let warped = grid_sample_bilinear_zeros(src.clone(), grid.clone());
+            let sq = vec_of(sq_diff(warped.clone(), reference.clone()));
+            assert!(
+                vec_of(source.sample(grid.clone())) == vec_of(warped),
+                "grid {k}"
+            );
+            let ours = vec_of(source.sample_sq_diff(grid, reference.clone()));
+            assert!(ours == sq, "grid {k}: squared differences");
         }
         // Under autodiff: planar, and the gradient flows back to the source.
         let device = Device::flex().autodiff();
@@ -799,6 +831,25 @@ mod tests {
             for (a, b) in ours.iter().zip(&want) {
                 assert!((a - b).abs() <= 1e-5 * scale, "input {what}: {a} vs {b}");
             }
+        }
+    }
+
+    #[test]
+    fn the_gate_scale_writes_in_place_only_into_a_tensor_no_one_else_holds() {
+        let device = Device::flex();
+        let sq = tensor([2, 3, 5, 7], 5, &device);
+        let w = tensor([2, 1, 5, 7], 6, &device);
+        let original = vec_of(sq.clone());
+        // Shared: a fresh output, the held tensor unchanged.
+        let shared = vec_of(gate_scale(sq.clone(), w.clone()));
+        assert!(vec_of(sq.clone()) == original, "a shared sq was written");
+        // Held by no one else: written in place, the same values.
+        let unique = vec_of(gate_scale(sq, w.clone()));
+        assert!(unique == shared, "in place: other values");
+        let wv = vec_of(w);
+        for (i, (&s, &t)) in original.iter().zip(&unique).enumerate() {
+            let (n, p) = (i / (3 * 35), i % 35);
+            assert_eq!(t, s * (wv[n * 35 + p] + 1.0), "element {i}");
         }
     }
 
