@@ -612,15 +612,24 @@ impl AwmvsKernels for Flex {
         lstm_hidden(&gates, &c_next)
     }
 
+    /// In place where `x` is held by no one else (at inference, most layers' input).
     fn awmvs_group_norm(
-        x: FlexTensor,
+        mut x: FlexTensor,
         gamma: FlexTensor,
         beta: FlexTensor,
         groups: usize,
         epsilon: f64,
         relu: bool,
     ) -> FlexTensor {
-        gn_forward(&x, &gamma, &beta, &gn_geometry(&x, groups, epsilon, relu))
+        let g = gn_geometry(&x, groups, epsilon, relu);
+        let len = g.batch * g.channels * g.pixels;
+        if x.layout().contiguous_offsets() == Some((0, len))
+            && let Some(buf) = x.try_storage_mut::<f32>()
+        {
+            gn::forward_in_place(&g, &mut buf[..len], &values(&gamma), &values(&beta));
+            return x;
+        }
+        gn_forward(&x, &gamma, &beta, &g)
     }
 
     fn awmvs_max_pool2x2(x: FlexTensor) -> FlexTensor {

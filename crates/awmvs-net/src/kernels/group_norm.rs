@@ -93,6 +93,21 @@ simd_fn! {
     }
 }
 
+simd_fn! {
+    /// [`affine`] in place: `values = [relu](values · scale + shift)`.
+    fn affine_in_place(values: &mut [f32], scale: f32, shift: f32, relu: bool) {
+        if relu {
+            for v in values.iter_mut() {
+                *v = (*v * scale + shift).max(0.0);
+            }
+        } else {
+            for v in values.iter_mut() {
+                *v = *v * scale + shift;
+            }
+        }
+    }
+}
+
 /// `d` where the forward's ReLU (`v·scale + shift > 0`) let the value through, else 0.
 #[inline(always)]
 fn unclipped(d: f32, v: f32, scale: f32, shift: f32, relu: bool) -> f32 {
@@ -204,6 +219,27 @@ pub fn forward(g: &GroupNormGeometry, x: &[f32], gamma: &[f32], beta: &[f32]) ->
             }
         });
     y
+}
+
+/// [`forward`] in place, for an `x` no one else holds (at inference): the same values, bit
+/// for bit, without a second block of `x`'s size (at 1600x1200, 123–246 MB a layer).
+///
+/// # Shapes
+/// `x [N, C, P]` (overwritten with the output), `gamma, beta [C]`
+pub fn forward_in_place(g: &GroupNormGeometry, x: &mut [f32], gamma: &[f32], beta: &[f32]) {
+    g.check(x, gamma, beta);
+    let len = g.group_len();
+    let cpg = g.channels / g.groups;
+    x.par_chunks_mut(len).enumerate().for_each(|(ng, xg)| {
+        let (mean, rstd) = stats(xg, g.epsilon);
+        let (mean, rstd) = (mean as f32, rstd as f32);
+        let c0 = (ng % g.groups) * cpg;
+        for (k, xc) in xg.chunks_mut(g.pixels).enumerate() {
+            let scale = gamma[c0 + k] * rstd;
+            let shift = beta[c0 + k] - mean * scale;
+            affine_in_place(xc, scale, shift, g.relu);
+        }
+    });
 }
 
 /// Gradients of [`forward`] given `dy`: `(dx, dgamma, dbeta)`.
@@ -357,6 +393,12 @@ mod tests {
                     .map(|(a, b)| *a as f64 * *b as f64)
                     .sum()
             };
+            let mut in_place = x.clone();
+            forward_in_place(&g, &mut in_place, &gamma, &beta);
+            assert!(
+                in_place == forward(&g, &x, &gamma, &beta),
+                "in place, relu {relu}"
+            );
             let (dx, dgm, dbt) = backward(&g, &x, &gamma, &beta, &dy);
             let eps = 1e-3f32;
             let fd = |f: &dyn Fn(f32) -> f64| (f(eps) - f(-eps)) / (2.0 * eps as f64);

@@ -854,6 +854,29 @@ mod tests {
     }
 
     #[test]
+    fn group_norm_writes_in_place_only_into_a_tensor_no_one_else_holds() {
+        let device = Device::flex();
+        let gn = crate::layers::group_norm(16, &device);
+        let x = tensor([2, 16, 5, 7], 7, &device);
+        let original = vec_of(x.clone());
+        let shared = vec_of(group_norm(&gn, x.clone(), true));
+        assert!(vec_of(x.clone()) == original, "a shared x was written");
+        assert!(
+            vec_of(group_norm(&gn, x.clone(), true)) == shared,
+            "again, shared"
+        );
+        let want = vec_of(gn.forward(x.clone()).clamp_min(0.0));
+        let unique = vec_of(group_norm(&gn, x, true));
+        assert!(unique == shared, "in place: other values");
+        for (a, b) in unique.iter().zip(&want) {
+            assert!(
+                (a - b).abs() <= 1e-5,
+                "against burn's GroupNorm: {a} vs {b}"
+            );
+        }
+    }
+
+    #[test]
     fn conv_of_parts_under_autodiff_gives_the_concatenation_s_gradients() {
         let device = Device::flex().autodiff();
         let (channels, c_out, dilation) = CASES[1];
