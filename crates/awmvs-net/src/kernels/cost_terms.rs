@@ -39,7 +39,8 @@ impl GateScaleGeometry {
 }
 
 simd_fn! {
-    fn sq_diff_chunk(dst: &mut [f32], a: &[f32], b: &[f32]) {
+    /// `dst = (a − b)²` elementwise.
+    pub(super) fn sq_diff_chunk(dst: &mut [f32], a: &[f32], b: &[f32]) {
         for ((d, &x), &y) in dst.iter_mut().zip(a).zip(b) {
             let diff = x - y;
             *d = diff * diff;

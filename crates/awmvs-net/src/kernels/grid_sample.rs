@@ -17,6 +17,7 @@
 //! `src [N, C, H_in, W_in]`, `grid [N, H, W, 2]` → `out [N, C, H, W]`
 
 use super::conv2d::{SharedMut, to_channels_last};
+use super::cost_terms::sq_diff_chunk;
 use rayon::prelude::*;
 
 /// Sizes of one grid sample.
@@ -223,8 +224,8 @@ fn sample_channels_last(
     }
     let dst = SharedMut(out.as_mut_ptr());
     (0..g.batch * g.h_out).into_par_iter().for_each_init(
-        || vec![0.0f32; c * g.w_out],
-        |block, ny| {
+        || (vec![0.0f32; c * g.w_out], vec![0.0f32; c * g.w_out]),
+        |(block, planar), ny| {
             let (n, y) = (ny / g.h_out, ny % g.h_out);
             let taps = row_taps(g, grid, n, y);
             sample_row(
@@ -233,29 +234,17 @@ fn sample_channels_last(
                 &taps,
                 c,
             );
-            for ch in 0..c {
+            // The row's `[W, C]` samples as `C` rows of `W` (the same transpose as the
+            // source's, with pixels and channels swapped): `planar[ch·W + x] = block[x·C + ch]`.
+            to_channels_last(block, g.w_out, c, 0, c, planar);
+            for (ch, samples) in planar.chunks_exact(g.w_out).enumerate() {
+                let at = (n * c + ch) * plane_out + y * g.w_out;
                 // SAFETY: row y of plane (n, ch) of the `N·C·H·W` output; each job writes the
                 // rows of its own (n, y) only.
-                let row = unsafe {
-                    std::slice::from_raw_parts_mut(
-                        dst.ptr().add((n * c + ch) * plane_out + y * g.w_out),
-                        g.w_out,
-                    )
-                };
-                let samples = block[ch..].iter().step_by(c);
+                let row = unsafe { std::slice::from_raw_parts_mut(dst.ptr().add(at), g.w_out) };
                 match reference {
-                    None => {
-                        for (o, v) in row.iter_mut().zip(samples) {
-                            *o = *v;
-                        }
-                    }
-                    Some(r) => {
-                        let at = (n * c + ch) * plane_out + y * g.w_out;
-                        for ((o, v), r) in row.iter_mut().zip(samples).zip(&r[at..at + g.w_out]) {
-                            let diff = *v - *r;
-                            *o = diff * diff;
-                        }
-                    }
+                    None => row.copy_from_slice(samples),
+                    Some(r) => sq_diff_chunk(row, samples, &r[at..at + g.w_out]),
                 }
             }
         },

@@ -30,8 +30,17 @@ fn exp_f32(x: f32) -> f32 {
         * r
         + 0.5;
     let e_r = p * r2 + r + 1.0;
-    let bits = ((k as i32 + 127) as u32) << 23;
-    e_r * f32::from_bits(bits)
+    e_r * pow2i(k)
+}
+
+/// `2^k` for an integer-valued `k` in [−126, 127], by the exponent bits. Not `k as i32`: LLVM
+/// does that saturating, NaN-checked conversion lane by lane, which made the gate kernels
+/// scalar. Adding 1.5·2²³ puts the integer `k` in the low mantissa bits, exactly; a NaN `k`
+/// gives other bits (and `exp_f32` a NaN all the same).
+#[inline(always)]
+fn pow2i(k: f32) -> f32 {
+    let k_int = (k + 12_582_912.0).to_bits().wrapping_sub(0x4B40_0000);
+    f32::from_bits(k_int.wrapping_add(127) << 23)
 }
 
 #[inline(always)]
@@ -269,6 +278,12 @@ mod tests {
             worst = worst.max((got - want).abs() / want);
             x += 0.0137;
         }
+        // 2^k without the cast is the one with it, for every k the clamp leaves.
+        for k in -126..=127 {
+            let with_cast = f32::from_bits(((k as f32 as i32 + 127) as u32) << 23);
+            assert_eq!(pow2i(k as f32).to_bits(), with_cast.to_bits(), "2^{k}");
+        }
+        assert!(exp_f32(f32::NAN).is_nan());
         assert!(worst < 3e-7, "max relative error {worst:e}");
         assert_eq!(exp_f32(0.0), 1.0);
         assert!(exp_f32(-1000.0) >= 0.0 && exp_f32(-1000.0) < 1e-37);

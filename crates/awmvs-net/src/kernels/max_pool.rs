@@ -46,12 +46,22 @@ fn argmax4(w: [f32; 4]) -> usize {
     best
 }
 
+/// The running maximum `m` after `v`, as [`argmax4`] moves: `v` where `v > m` or `v` is NaN.
+/// A select, not an index, so that rows of them vectorise.
+#[inline(always)]
+fn max_step(m: f32, v: f32) -> f32 {
+    if v > m || v.is_nan() { v } else { m }
+}
+
 simd_fn! {
-    /// One output row from its two input rows.
+    /// One output row from its two input rows: `w[argmax4(w)]` of each window, as a chain of
+    /// selects (the same value, NaN included).
     fn forward_row(out: &mut [f32], top: &[f32], bottom: &[f32]) {
+        let n = out.len();
+        let (top, bottom) = (&top[..2 * n], &bottom[..2 * n]);
         for (j, o) in out.iter_mut().enumerate() {
-            let w = [top[2 * j], top[2 * j + 1], bottom[2 * j], bottom[2 * j + 1]];
-            *o = w[argmax4(w)];
+            let m = max_step(top[2 * j], top[2 * j + 1]);
+            *o = max_step(max_step(m, bottom[2 * j]), bottom[2 * j + 1]);
         }
     }
 }
@@ -121,6 +131,38 @@ mod tests {
         assert_eq!(argmax4([5.0, 5.0, 5.0, 5.0]), 0);
         assert_eq!(argmax4([1.0, f32::NAN, 9.0, 2.0]), 1);
         assert_eq!(argmax4([-1.0, -2.0, -0.5, -3.0]), 2);
+    }
+
+    #[test]
+    fn the_forward_takes_the_window_s_argmax_value_bit_for_bit() {
+        // Windows with NaNs (with payloads, so that "the last NaN" shows), signed zeros and
+        // ties, 40 windows wide (vectorised and remainder lanes).
+        let g = MaxPoolGeometry {
+            batch: 1,
+            channels: 1,
+            height: 2,
+            width: 80,
+        };
+        let specials = [
+            f32::from_bits(0x7fc0_0001),
+            f32::from_bits(0xffc0_0002),
+            0.0,
+            -0.0,
+            1.0,
+            1.0,
+            -2.0,
+        ];
+        let mut x = crate::kernels::test_values(160, 3, 5, -1.0, 1.0);
+        for (i, v) in x.iter_mut().enumerate() {
+            if i % 3 == 0 {
+                *v = specials[(i / 3) % specials.len()];
+            }
+        }
+        let out = forward(&g, &x);
+        for j in 0..40 {
+            let w = [x[2 * j], x[2 * j + 1], x[80 + 2 * j], x[80 + 2 * j + 1]];
+            assert_eq!(out[j].to_bits(), w[argmax4(w)].to_bits(), "window {j}: {w:?}");
+        }
     }
 
     #[test]
