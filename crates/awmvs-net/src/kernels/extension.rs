@@ -1177,18 +1177,18 @@ impl<C: CheckpointStrategy> AwmvsKernels for Autodiff<Flex, C> {
     }
 }
 
+/// A float tensor of the autodiff backend.
+type AdTensor<C> = FloatTensor<Autodiff<Flex, C>>;
+
 /// The ConvLSTM step under autodiff from the tracked ops: the concatenation, the gates'
 /// convolution and the two gate kernels. Returns `(h', c')`.
 fn conv_lstm_tracked<C: CheckpointStrategy>(
-    parts: Vec<FloatTensor<Autodiff<Flex, C>>>,
-    c: FloatTensor<Autodiff<Flex, C>>,
-    weight: FloatTensor<Autodiff<Flex, C>>,
-    bias: FloatTensor<Autodiff<Flex, C>>,
+    parts: Vec<AdTensor<C>>,
+    c: AdTensor<C>,
+    weight: AdTensor<C>,
+    bias: AdTensor<C>,
     padding: [usize; 2],
-) -> (
-    FloatTensor<Autodiff<Flex, C>>,
-    FloatTensor<Autodiff<Flex, C>>,
-) {
+) -> (AdTensor<C>, AdTensor<C>) {
     type Ad<C> = Autodiff<Flex, C>;
     let x = <Ad<C> as FloatTensorOps<Ad<C>>>::float_cat(parts, 1);
     let gates =

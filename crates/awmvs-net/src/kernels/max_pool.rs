@@ -161,7 +161,11 @@ mod tests {
         let out = forward(&g, &x);
         for j in 0..40 {
             let w = [x[2 * j], x[2 * j + 1], x[80 + 2 * j], x[80 + 2 * j + 1]];
-            assert_eq!(out[j].to_bits(), w[argmax4(w)].to_bits(), "window {j}: {w:?}");
+            assert_eq!(
+                out[j].to_bits(),
+                w[argmax4(w)].to_bits(),
+                "window {j}: {w:?}"
+            );
         }
     }
 
