@@ -88,9 +88,11 @@ impl OffsetHead {
     /// # Shapes
     /// three `[B, 8, H, W]` → `relu(conv0)` at slice d, `[B, 8, H, W]`
     pub fn stream_conv0(&self, prev: Tensor<4>, cur: Tensor<4>, next: Tensor<4>) -> Tensor<4> {
-        relu(crate::kernels::conv3d_middle_slice(
+        relu(crate::kernels::conv3d_middle_slice_of(
             &self.conv0,
-            Tensor::stack(vec![prev, cur, next], 2),
+            prev,
+            cur,
+            next,
         ))
     }
 
@@ -99,8 +101,7 @@ impl OffsetHead {
     /// # Shapes
     /// three `[B, 8, H, W]` → raw offset of slice d, `[B, H, W]`
     pub fn stream_conv1(&self, prev: Tensor<4>, cur: Tensor<4>, next: Tensor<4>) -> Tensor<3> {
-        crate::kernels::conv3d_middle_slice(&self.conv1, Tensor::stack(vec![prev, cur, next], 2))
-            .squeeze_dim(1)
+        crate::kernels::conv3d_middle_slice_of(&self.conv1, prev, cur, next).squeeze_dim(1)
     }
 }
 

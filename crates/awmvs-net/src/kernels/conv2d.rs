@@ -117,10 +117,13 @@ impl Conv2dGeometry {
     }
 }
 
-/// A convolution's input given as blocks of channels that follow one another along the channel
-/// axis (the concatenation `cat(parts, dim 1)`), read in place: the network's ConvLSTM cells and
-/// DRENet's last layer convolve such concatenations, which at 1600x1200 would each be a fresh
-/// block of 245–737 MB written once and read once.
+/// A convolution's input given as blocks of channels, read in place: either the blocks follow
+/// one another along the channel axis (the concatenation `cat(parts, dim 1)`, [`Self::new`]) or
+/// they are stacked along a new axis after the channels (`stack(parts, dim 2)` seen as
+/// `[N, C·K, H, W]`, [`Self::interleaved`]). The network's ConvLSTM cells and DRENet's last
+/// layer convolve such concatenations, and the offset head's 3x3x3 convolutions such stacks of
+/// three depth slices; at 1600x1200 each would be a fresh block of 184–737 MB, written once and
+/// read once.
 ///
 /// # Shapes
 /// part `p`: `[N, C_p, H, W]`, all with the same `N, H, W`; together `[N, Σ C_p, H, W]`
@@ -130,6 +133,9 @@ pub struct ChannelParts<'a> {
     parts: &'a [(&'a [f32], usize)],
     /// Pixels of one channel plane (`H·W`).
     plane: usize,
+    /// Whether channel `ci` is channel `ci / K` of part `ci % K` (`K` parts of equal channel
+    /// counts), not the parts' channels one part after another.
+    interleaved: bool,
 }
 
 impl<'a> ChannelParts<'a> {
@@ -139,10 +145,26 @@ impl<'a> ChannelParts<'a> {
         let plane = g.height * g.width;
         let lengths_match = parts.iter().all(|&(v, c)| v.len() == g.batch * c * plane);
         let channels: usize = parts.iter().map(|&(_, c)| c).sum();
-        (lengths_match && channels == g.c_in).then_some(Self { parts, plane })
+        (lengths_match && channels == g.c_in).then_some(Self {
+            parts,
+            plane,
+            interleaved: false,
+        })
     }
 
-    /// Plane `ci` (of the concatenation) of batch item `n`.
+    /// The parts of `g`'s input `stack(parts, dim 2)` seen as `[N, C·K, H, W]` (channel
+    /// `c·K + k` is channel `c` of part `k`), or `None` when the parts' channel counts differ,
+    /// do not make `g.c_in` together, or do not match their lengths.
+    pub fn interleaved(g: &Conv2dGeometry, parts: &'a [(&'a [f32], usize)]) -> Option<Self> {
+        let equal = parts.windows(2).all(|p| p[0].1 == p[1].1);
+        let parts = Self::new(g, parts).filter(|_| equal && !parts.is_empty())?;
+        Some(Self {
+            interleaved: true,
+            ..parts
+        })
+    }
+
+    /// Plane `ci` (of the concatenation or stack) of batch item `n`.
     ///
     /// # Shapes
     /// → `[H, W]`
@@ -150,6 +172,16 @@ impl<'a> ChannelParts<'a> {
     /// # Panics
     /// When `ci` is not below the total channel count.
     pub fn plane(&self, n: usize, ci: usize) -> &'a [f32] {
+        if self.interleaved {
+            let k = self.parts.len();
+            let (values, channels) = self.parts[ci % k];
+            assert!(
+                ci / k < channels,
+                "channel {ci} is past the parts' channels"
+            );
+            let start = (n * channels + ci / k) * self.plane;
+            return &values[start..start + self.plane];
+        }
         let mut c = ci;
         for &(values, channels) in self.parts {
             if c < channels {
@@ -161,7 +193,18 @@ impl<'a> ChannelParts<'a> {
         panic!("channel {ci} is past the parts' channels");
     }
 
-    /// The concatenation itself, as one contiguous NCHW block.
+    /// The input as one contiguous NCHW block where it already is one (a single part).
+    ///
+    /// # Shapes
+    /// → `[N, C, H, W]`
+    pub fn contiguous(&self) -> Option<&'a [f32]> {
+        match self.parts {
+            [(values, _)] => Some(values),
+            _ => None,
+        }
+    }
+
+    /// The concatenation (or stack) itself, as one contiguous NCHW block.
     ///
     /// # Shapes
     /// → `[N, Σ C_p, H, W]`
@@ -169,6 +212,12 @@ impl<'a> ChannelParts<'a> {
         let total: usize = self.parts.iter().map(|&(_, c)| c).sum();
         let mut out = Vec::with_capacity(batch * total * self.plane);
         for n in 0..batch {
+            if self.interleaved {
+                for ci in 0..total {
+                    out.extend_from_slice(self.plane(n, ci));
+                }
+                continue;
+            }
             for &(values, channels) in self.parts {
                 out.extend_from_slice(
                     &values[n * channels * self.plane..(n + 1) * channels * self.plane],
@@ -318,6 +367,34 @@ pub fn forward(g: &Conv2dGeometry, x: &[f32], weight: &[f32], bias: Option<&[f32
         return narrow::forward(g, x, weight, bias);
     }
     forward_direct(g, x, weight, bias)
+}
+
+/// [`forward`] of an input given in parts ([`ChannelParts`]): the same kernel for the same
+/// geometry, so the same numbers bit for bit. Winograd and the narrow kernel read the parts in
+/// place; the im2col GEMM gets them written out as one block first.
+///
+/// # Shapes
+/// `x`: `[N, C_in, H, W]` in parts, `weight [C_out, C_in, kh, kw]`, `bias [C_out]` →
+/// `[N, C_out, H_out, W_out]`
+///
+/// # Panics
+/// As [`forward`].
+pub fn forward_parts(
+    g: &Conv2dGeometry,
+    x: ChannelParts<'_>,
+    weight: &[f32],
+    bias: Option<&[f32]>,
+) -> Vec<f32> {
+    if winograd::enabled() && winograd::applies(g) {
+        return winograd::forward_parts(g, x, weight, bias);
+    }
+    if narrow::enabled() && narrow::applies(g) {
+        return narrow::forward_parts(g, x, weight, bias);
+    }
+    match x.contiguous() {
+        Some(values) => forward_direct(g, values, weight, bias),
+        None => forward_direct(g, &x.concat(g.batch), weight, bias),
+    }
 }
 
 /// The convolution `out = conv(x, weight) + bias` as im2col GEMMs (any supported geometry).

@@ -75,6 +75,26 @@ pub trait AwmvsKernels: Backend {
         pad_w: usize,
     ) -> FloatTensor<Self>;
 
+    /// [`Self::awmvs_conv2d`] of the stack `stack([a, b, c], 2)` seen as `[N, 3C, H, W]`
+    /// (channel `3·ci + k` is channel `ci` of part `k`: a 3x3x3 convolution's window of three
+    /// depth slices), without writing the stack where the kernel can read the parts in place.
+    ///
+    /// # Shapes
+    /// `a, b, c [N, C, H, W]`, `weight [C_out, 3C, kh, kw]`, `bias [C_out]` →
+    /// `[N, C_out, H_out, W_out]`
+    #[allow(clippy::too_many_arguments)]
+    fn awmvs_conv2d_stack3(
+        a: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        c: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        dilation_h: usize,
+        dilation_w: usize,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> FloatTensor<Self>;
+
     /// Bilinear grid sample, zeros outside, `align_corners = true`.
     ///
     /// # Shapes
@@ -259,10 +279,23 @@ fn conv_forward(
     tensor(out, vec![g.batch, g.c_out, h_out, w_out])
 }
 
-/// The convolution of the concatenation of `parts` along the channels: Winograd reads the
-/// parts in place; the other kernels get the concatenation written out first.
+/// The convolution of the concatenation of `parts` along the channels ([`conv_parts_forward`]).
 fn conv_cat_forward(
     parts: &[&FlexTensor],
+    weight: &FlexTensor,
+    bias: &FlexTensor,
+    dilation: [usize; 2],
+    padding: [usize; 2],
+) -> FlexTensor {
+    conv_parts_forward(parts, false, weight, bias, dilation, padding)
+}
+
+/// The convolution of the concatenation of `parts` along the channels, or (`interleaved`) of
+/// their stack along a new axis after the channels ([`ChannelParts::interleaved`]): Winograd
+/// and the narrow kernel read the parts in place; the im2col GEMM gets them written out first.
+fn conv_parts_forward(
+    parts: &[&FlexTensor],
+    interleaved: bool,
     weight: &FlexTensor,
     bias: &FlexTensor,
     dilation: [usize; 2],
@@ -275,18 +308,19 @@ fn conv_cat_forward(
         .map(|(v, p)| (&v[..], dims(p)[1]))
         .collect();
     let g = cat_geometry(parts, &slices, weight, dilation, padding);
-    let Some(x) = ChannelParts::new(&g, &slices) else {
+    let x = if interleaved {
+        ChannelParts::interleaved(&g, &slices)
+    } else {
+        ChannelParts::new(&g, &slices)
+    };
+    let Some(x) = x else {
         panic!(
-            "awmvs_conv2d_cat: parts of shapes {:?} do not make the input of {g:?}",
+            "awmvs_conv2d_cat/stack: parts of shapes {:?} do not make the input of {g:?}",
             parts.iter().map(|p| dims(p)).collect::<Vec<_>>()
         );
     };
     let (w, b) = (values(weight), values(bias));
-    let out = if winograd::enabled() && winograd::applies(&g) {
-        winograd::forward_parts(&g, x, &w, Some(&b))
-    } else {
-        conv::forward(&g, &x.concat(g.batch), &w, Some(&b))
-    };
+    let out = conv::forward_parts(&g, x, &w, Some(&b));
     let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
     tensor(out, vec![g.batch, g.c_out, h_out, w_out])
 }
@@ -540,6 +574,21 @@ impl AwmvsKernels for Flex {
     ) -> FlexTensor {
         let (dilation, padding) = ([dilation_h, dilation_w], [pad_h, pad_w]);
         conv_cat_forward(&[&a, &b, &c], &weight, &bias, dilation, padding)
+    }
+
+    fn awmvs_conv2d_stack3(
+        a: FlexTensor,
+        b: FlexTensor,
+        c: FlexTensor,
+        weight: FlexTensor,
+        bias: FlexTensor,
+        dilation_h: usize,
+        dilation_w: usize,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> FlexTensor {
+        let (dilation, padding) = ([dilation_h, dilation_w], [pad_h, pad_w]);
+        conv_parts_forward(&[&a, &b, &c], true, &weight, &bias, dilation, padding)
     }
 
     fn awmvs_grid_sample(src: FlexTensor, grid: FlexTensor) -> FlexTensor {
@@ -1012,6 +1061,30 @@ impl<C: CheckpointStrategy> AwmvsKernels for Autodiff<Flex, C> {
         pad_w: usize,
     ) -> FloatTensor<Self> {
         let x = <Self as FloatTensorOps<Self>>::float_cat(vec![a, b, c], 1);
+        Self::awmvs_conv2d(x, weight, bias, dilation_h, dilation_w, pad_h, pad_w)
+    }
+
+    /// Under autodiff: the stack and [`Self::awmvs_conv2d`], the ops training always ran.
+    fn awmvs_conv2d_stack3(
+        a: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        c: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        dilation_h: usize,
+        dilation_w: usize,
+        pad_h: usize,
+        pad_w: usize,
+    ) -> FloatTensor<Self> {
+        let [n, ch, h, w] = <[usize; 4]>::try_from(dims(a.primitive()))
+            .unwrap_or_else(|d| panic!("awmvs_conv2d_stack3: a part of shape {d:?}, not 4-d"));
+        let unsqueeze =
+            |t| <Self as FloatTensorOps<Self>>::float_reshape(t, Shape::new([n, ch, 1, h, w]));
+        let stack = <Self as FloatTensorOps<Self>>::float_cat(
+            vec![unsqueeze(a), unsqueeze(b), unsqueeze(c)],
+            2,
+        );
+        let x = <Self as FloatTensorOps<Self>>::float_reshape(stack, Shape::new([n, 3 * ch, h, w]));
         Self::awmvs_conv2d(x, weight, bias, dilation_h, dilation_w, pad_h, pad_w)
     }
 

@@ -394,6 +394,71 @@ pub fn conv3d_middle_slice(conv: &Conv3d, window: Tensor<5>) -> Tensor<4> {
     .squeeze_dim(2)
 }
 
+/// [`conv3d_middle_slice`] of the window `stack([prev, cur, next], 2)`, the three depth slices
+/// given apart. On flex, our kernel reads the slices in place, so the window is never written
+/// (at 1600x1200 it is 184 MB a slice, twice in the offset head); under autodiff the op stacks
+/// them, as before. Same numbers, bit for bit.
+///
+/// # Shapes
+/// `prev, cur, next [N, C_in, H, W]` → `[N, C_out, H, W]`
+pub fn conv3d_middle_slice_of(
+    conv: &Conv3d,
+    prev: Tensor<4>,
+    cur: Tensor<4>,
+    next: Tensor<4>,
+) -> Tensor<4> {
+    if let Some(out) = conv3d_middle_slice_ours(conv, [&prev, &cur, &next]) {
+        return out;
+    }
+    conv3d_middle_slice(conv, Tensor::stack(vec![prev, cur, next], 2))
+}
+
+/// [`conv3d_middle_slice_of`] through the extension op, where it applies: flex, f32, a plain
+/// 3x3x3 layer ([`conv3d_as_2d`]) and three slices of one shape that make its input.
+fn conv3d_middle_slice_ours(conv: &Conv3d, window: [&Tensor<4>; 3]) -> Option<Tensor<4>> {
+    let (w2, bias, [_, ph, pw]) = conv3d_as_2d(conv)?;
+    let [c_out, c_in, kd, kh, kw] = conv.weight.dims();
+    let first = window[0];
+    let [batch, channels, height, width] = first.dims();
+    let same = window.iter().all(|t| {
+        t.dims() == first.dims() && t.dtype() == DType::F32 && t.device() == first.device()
+    });
+    let g = Conv2dGeometry {
+        batch,
+        c_in: c_in * kd,
+        c_out,
+        height,
+        width,
+        kh,
+        kw,
+        dilation: [1, 1],
+        padding: [ph, pw],
+    };
+    let applies = kd == 3
+        && channels == c_in
+        && same
+        && ours(&first.device())
+        && w2.dtype() == DType::F32
+        && g.supported();
+    if !applies {
+        return None;
+    }
+    let [a, b, c] = window.map(|t| t.clone().into_dispatch());
+    Some(Tensor::from_dispatch(
+        <Dispatch as AwmvsKernels>::awmvs_conv2d_stack3(
+            a,
+            b,
+            c,
+            w2.into_dispatch(),
+            bias.into_dispatch(),
+            1,
+            1,
+            ph,
+            pw,
+        ),
+    ))
+}
+
 /// `grid_sample_2d` with bilinear taps, zeros outside and `align_corners = true`, through our
 /// kernel on flex (f32), burn's op otherwise.
 ///
@@ -734,6 +799,70 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A 3x3x3 conv3d with bias, padding 1, as the offset head's.
+    fn conv3x3x3(c_in: usize, c_out: usize, device: &Device) -> Conv3d {
+        burn::nn::conv::Conv3dConfig::new([c_in, c_out], [3, 3, 3])
+            .with_padding(PaddingConfig3d::Explicit(1, 1, 1))
+            .init(device)
+    }
+
+    #[test]
+    fn conv_of_depth_slices_apart_is_the_conv_of_their_stack_bit_for_bit() {
+        let device = Device::flex();
+        // The offset head's 8→8 (padded rows) and 8→1 (in place, 16 lanes), odd sizes, one
+        // input over 2 MiB (the in-place code's prefetch) and a 3→5.
+        let cases = [
+            (8, 8, [2, 7, 37]),
+            (8, 1, [2, 9, 21]),
+            (8, 1, [1, 260, 272]),
+            (3, 5, [1, 6, 19]),
+        ];
+        for (i, &(c_in, c_out, [n, h, w])) in cases.iter().enumerate() {
+            let conv = conv3x3x3(c_in, c_out, &device);
+            let slices: Vec<Tensor<4>> = (0..3)
+                .map(|k| tensor([n, c_in, h, w], 40 + 3 * i as u32 + k, &device))
+                .collect();
+            let [a, b, c] = [0, 1, 2].map(|k| slices[k].clone());
+            let ours = vec_of(conv3d_middle_slice_of(&conv, a, b, c));
+            let stacked = vec_of(conv3d_middle_slice(&conv, Tensor::stack(slices.clone(), 2)));
+            assert!(ours == stacked, "case {i}: against the conv of the stack");
+            let burn_op = conv
+                .forward(Tensor::stack(slices, 2))
+                .narrow(2, 1, 1)
+                .squeeze_dim(2);
+            let burn_op = vec_of(burn_op);
+            let scale = burn_op.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            for (j, (a, b)) in ours.iter().zip(&burn_op).enumerate() {
+                assert!(
+                    (a - b).abs() <= 1e-5 * scale,
+                    "case {i}[{j}]: {a} vs burn's {b}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn conv_of_depth_slices_under_autodiff_gives_the_stack_s_gradients() {
+        let device = Device::flex().autodiff();
+        let conv = conv3x3x3(8, 1, &device);
+        let slices: Vec<Tensor<4>> = (0..3)
+            .map(|k| tensor([1, 8, 6, 19], 80 + k, &device).require_grad())
+            .collect();
+        let dout = tensor([1, 1, 6, 19], 90, &device);
+        let grads_of = |out: Tensor<4>| (out * dout.clone()).sum().backward();
+        let [a, b, c] = [0, 1, 2].map(|k| slices[k].clone());
+        let g_ours = grads_of(conv3d_middle_slice_of(&conv, a, b, c));
+        let g_stack = grads_of(conv3d_middle_slice(&conv, Tensor::stack(slices.clone(), 2)));
+        for (k, slice) in slices.iter().enumerate() {
+            let ours = vec_of(slice.grad(&g_ours).expect("grad"));
+            let want = vec_of(slice.grad(&g_stack).expect("grad"));
+            assert!(ours == want, "slice {k}: the gradients differ");
+        }
+        let w_ours = conv.weight.grad(&g_ours).expect("grad").into_data();
+        let w_stack = conv.weight.grad(&g_stack).expect("grad").into_data();
+        assert_eq!(w_ours, w_stack, "the weight gradients differ");
     }
 
     #[test]

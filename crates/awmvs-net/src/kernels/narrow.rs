@@ -37,7 +37,7 @@
 
 mod in_place;
 
-use super::conv2d::{Conv2dGeometry, SharedMut, Tile, ordered_tile_sum, tiles};
+use super::conv2d::{ChannelParts, Conv2dGeometry, SharedMut, Tile, ordered_tile_sum, tiles};
 use rayon::prelude::*;
 use std::cell::RefCell;
 
@@ -513,15 +513,16 @@ impl Rows<'_> {
     }
 }
 
-/// Copies the input rows that output rows `y0..y0 + rows − d_h·(kh − 1)` of image `x_n` read,
-/// zero outside the image: `buf[(ci·rows + r)·wp + c] = x_n[ci, y0 + r − p_h, c − p_w]`.
+/// Copies the input rows that output rows `y0..y0 + rows − d_h·(kh − 1)` of one image read,
+/// zero outside the image: `buf[(ci·rows + r)·wp + c] = x_n[ci, y0 + r − p_h, c − p_w]`, where
+/// `plane(ci)` is the image's input plane `ci`.
 ///
 /// # Shapes
-/// `x_n [C_in, H, W]` → `buf [C_in, rows, wp]`, `wp ≥ W + p_w`
+/// `plane(ci) [H, W]` for `ci < C_in` → `buf [C_in, rows, wp]`, `wp ≥ W + p_w`
 #[inline(always)]
-fn pad_rows<V: Vector>(
+fn pad_rows<'x, V: Vector>(
     g: &Conv2dGeometry,
-    x_n: &[f32],
+    plane: impl Fn(usize) -> &'x [f32],
     y0: usize,
     rows: usize,
     wp: usize,
@@ -530,7 +531,7 @@ fn pad_rows<V: Vector>(
     let (h, w) = (g.height, g.width);
     let pw = g.padding[1];
     for ci in 0..g.c_in {
-        let plane = &x_n[ci * h * w..(ci + 1) * h * w];
+        let plane = &plane(ci)[..h * w];
         for r in 0..rows {
             let dst = &mut buf[(ci * rows + r) * wp..(ci * rows + r + 1) * wp];
             let iy = (y0 + r).wrapping_sub(g.padding[0]);
@@ -650,6 +651,25 @@ pub fn forward(g: &Conv2dGeometry, x: &[f32], weight: &[f32], bias: Option<&[f32
     forward_on(Path::best(), g, x, weight, bias)
 }
 
+/// [`forward`] of an input given in parts ([`ChannelParts`]), read in place (the pointwise
+/// layers, which read a contiguous input as their rows, get the parts written out first). The
+/// same sums in the same order as [`forward`] of the parts written out: the same numbers, bit
+/// for bit.
+///
+/// # Shapes
+/// As [`forward`], `x` in parts.
+///
+/// # Panics
+/// As [`forward`].
+pub fn forward_parts(
+    g: &Conv2dGeometry,
+    x: ChannelParts<'_>,
+    weight: &[f32],
+    bias: Option<&[f32]>,
+) -> Vec<f32> {
+    forward_parts_on(Path::best(), g, x, weight, bias)
+}
+
 /// [`forward`] on the vector code `path`.
 ///
 /// # Shapes
@@ -661,13 +681,35 @@ pub fn forward_on(
     weight: &[f32],
     bias: Option<&[f32]>,
 ) -> Vec<f32> {
-    assert!(applies(g), "narrow conv kernel: unsupported geometry {g:?}");
-    let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
     assert_eq!(
         x.len(),
         g.batch * g.c_in * g.height * g.width,
         "narrow conv: x"
     );
+    let parts = [(x, g.c_in)];
+    let Some(x) = ChannelParts::new(g, &parts) else {
+        unreachable!("narrow conv: one part of the input's length");
+    };
+    forward_parts_on(path, g, x, weight, bias)
+}
+
+/// [`forward_parts`] on the vector code `path`.
+///
+/// # Shapes
+/// As [`forward_parts`].
+fn forward_parts_on(
+    path: Path,
+    g: &Conv2dGeometry,
+    x: ChannelParts<'_>,
+    weight: &[f32],
+    bias: Option<&[f32]>,
+) -> Vec<f32> {
+    assert!(applies(g), "narrow conv kernel: unsupported geometry {g:?}");
+    if g.is_pointwise() && x.contiguous().is_none() {
+        let whole = x.concat(g.batch);
+        return forward_on(path, g, &whole, weight, bias);
+    }
+    let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
     assert_eq!(weight.len(), g.c_out * g.k(), "narrow conv: weight");
     if let Some(bias) = bias {
         assert_eq!(bias.len(), g.c_out, "narrow conv: bias");
@@ -691,7 +733,7 @@ pub fn forward_on(
         }
         let wt = taps_major(g, weight, group);
         tiles.par_iter().for_each(|&t| {
-            SCRATCH.with(|s| forward_tile(path, g, x, &wt, group, t, &mut s.borrow_mut().x, dst));
+            SCRATCH.with(|s| forward_tile(path, g, &x, &wt, group, t, &mut s.borrow_mut().x, dst));
         });
     }
     // SAFETY: every one of the `len` elements was written above (see the comment there).
@@ -702,7 +744,7 @@ pub fn forward_on(
 dispatch_vector! {
     fn forward_tile => forward_tile_body(
         g: &Conv2dGeometry,
-        x: &[f32],
+        x: &ChannelParts<'_>,
         wt: &[f32],
         group: Group,
         t: Tile,
@@ -715,7 +757,7 @@ dispatch_vector! {
 #[inline(always)]
 fn forward_tile_body<V: Vector>(
     g: &Conv2dGeometry,
-    x: &[f32],
+    x: &ChannelParts<'_>,
     wt: &[f32],
     group: Group,
     t: Tile,
@@ -759,7 +801,7 @@ fn forward_tile_body<V: Vector>(
 #[inline(always)]
 fn forward_tile_c<V: Vector, const C: usize, const S: usize>(
     g: &Conv2dGeometry,
-    x: &[f32],
+    x: &ChannelParts<'_>,
     wt: &[f32],
     group: Group,
     t: Tile,
@@ -773,7 +815,6 @@ fn forward_tile_c<V: Vector, const C: usize, const S: usize>(
         "narrow conv: group"
     );
     let b: [f32; C] = std::array::from_fn(|c| group.bias[c]);
-    let x_n = &x[t.n * g.c_in * g.height * g.width..(t.n + 1) * g.c_in * g.height * g.width];
     // SAFETY: output plane `c0 + c < C_out` of image n, `H_out·W_out` floats inside the output
     // of `N·C_out·H_out·W_out`; only the tile's rows y0..y1 are written, which belong to it
     // alone (and the groups run one after another).
@@ -783,16 +824,23 @@ fn forward_tile_c<V: Vector, const C: usize, const S: usize>(
             hw_out,
         )
     });
+    // The tile's image's input planes, looked up once.
+    let x_n: Vec<&[f32]> = (0..g.c_in).map(|ci| x.plane(t.n, ci)).collect();
     if in_place::applies::<V>(g) {
         match C {
-            1 => in_place::forward_tile::<V, 1>(g, x_n, wt, &group.bias, t, &mut planes),
-            _ => in_place::forward_tile::<V, 2>(g, x_n, wt, &group.bias, t, &mut planes),
+            1 => in_place::forward_tile::<V, 1>(g, &x_n, wt, &group.bias, t, &mut planes),
+            _ => in_place::forward_tile::<V, 2>(g, &x_n, wt, &group.bias, t, &mut planes),
         }
         return;
     }
     if g.is_pointwise() {
+        // `forward_parts_on` wrote parts out: the input is one block.
+        let Some(whole) = x.contiguous() else {
+            unreachable!("narrow conv: a pointwise input in parts");
+        };
+        let plane = g.c_in * g.height * g.width;
         let src = Rows {
-            buf: x_n,
+            buf: &whole[t.n * plane..(t.n + 1) * plane],
             rows: 1,
             wp: hw_out,
         };
@@ -811,7 +859,7 @@ fn forward_tile_c<V: Vector, const C: usize, const S: usize>(
     let extra = (g.dilation[1] * (g.kw - 1)).max(if V::SHIFTS { V::LANES } else { 0 });
     let wp = w_out.next_multiple_of(V::LANES) + extra;
     let buf = aligned(buf, g.c_in * rows * wp);
-    pad_rows::<V>(g, x_n, t.y0, rows, wp, buf);
+    pad_rows::<V>(g, |ci| x_n[ci], t.y0, rows, wp, buf);
     let src = Rows { buf, rows, wp };
     let run = Runs {
         rows: t.y1 - t.y0,
@@ -1238,7 +1286,8 @@ fn weight_grad_strips<
         };
     let x_n = &x[t.n * g.c_in * g.height * g.width..(t.n + 1) * g.c_in * g.height * g.width];
     let xs = aligned(&mut scratch.x, g.c_in * rows * wp);
-    pad_rows::<V>(g, x_n, t.y0, rows, wp, xs);
+    let plane = |ci: usize| &x_n[ci * g.height * g.width..][..g.height * g.width];
+    pad_rows::<V>(g, plane, t.y0, rows, wp, xs);
     let ds = aligned(&mut scratch.dy, g.c_out * rows_out * wq);
     for c in 0..g.c_out {
         for r in 0..rows_out {
@@ -1531,6 +1580,75 @@ mod tests {
         let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
         for (i, (x, y)) in a.iter().zip(b).enumerate() {
             assert!((x - y).abs() <= 1e-5 * scale, "{what}[{i}]: {x} vs {y}");
+        }
+    }
+
+    /// On every vector path: an input given as parts, stacked (interleaved) or concatenated,
+    /// gives the same bits as the parts written out (padded rows, in place, pointwise).
+    #[test]
+    fn parts_read_in_place_give_the_written_out_input_bit_for_bit() {
+        for path in Path::available() {
+            for (i, &(k, p, c_part, c_out, interleaved)) in [
+                (3, 1, 8, 8, true),
+                (3, 1, 8, 1, true),
+                (3, 1, 5, 2, false),
+                (3, 0, 3, 4, false),
+                (1, 0, 4, 3, true),
+            ]
+            .iter()
+            .enumerate()
+            {
+                let (batch, height, width) = (2, 11, 37);
+                let g = Conv2dGeometry {
+                    batch,
+                    c_in: 3 * c_part,
+                    c_out,
+                    height,
+                    width,
+                    kh: k,
+                    kw: k,
+                    dilation: [1, 1],
+                    padding: [p, p],
+                };
+                let part_len = batch * c_part * height * width;
+                let held: Vec<Vec<f32>> = (0..3)
+                    .map(|j| values(part_len, 50 + 3 * i as u32 + j))
+                    .collect();
+                let slices: Vec<(&[f32], usize)> = held.iter().map(|v| (&v[..], c_part)).collect();
+                let x = if interleaved {
+                    ChannelParts::interleaved(&g, &slices)
+                } else {
+                    ChannelParts::new(&g, &slices)
+                }
+                .expect("parts");
+                let whole = x.concat(batch);
+                // The written-out input is what the parts stand for: channel `ci` of image `n`.
+                for n in 0..batch {
+                    for ci in 0..g.c_in {
+                        let (part, c) = if interleaved {
+                            (ci % 3, ci / 3)
+                        } else {
+                            (ci / c_part, ci % c_part)
+                        };
+                        let plane = height * width;
+                        let want = &held[part][(n * c_part + c) * plane..][..plane];
+                        assert_eq!(
+                            &whole[(n * g.c_in + ci) * plane..][..plane],
+                            want,
+                            "case {i}: plane ({n}, {ci})"
+                        );
+                    }
+                }
+                let weight = values(c_out * g.k(), 60 + i as u32);
+                let bias = values(c_out, 70 + i as u32);
+                let ours = forward_parts_on(path, &g, x, &weight, Some(&bias));
+                let want = forward_on(path, &g, &whole, &weight, Some(&bias));
+                assert!(
+                    ours == want,
+                    "{} case {i}: parts against the written-out input",
+                    path.name()
+                );
+            }
         }
     }
 

@@ -143,12 +143,12 @@ unsafe fn strip_at<V: Vector, const N: usize>(
 /// channel) or 4 (2 channels), as even as possible.
 ///
 /// # Shapes
-/// `x_n [C_in, H, W]`, `wt [C_in, 3, 3, C]` → `planes`: `C` output planes `[H, W]`, the tile's
-/// rows written
+/// `x_n`: `C_in` input planes `[H, W]`, `wt [C_in, 3, 3, C]` → `planes`: `C` output planes
+/// `[H, W]`, the tile's rows written
 #[inline(always)]
 pub(super) fn forward_tile<V: Vector, const C: usize>(
     g: &Conv2dGeometry,
-    x_n: &[f32],
+    x_n: &[&[f32]],
     wt: &[f32],
     bias: &[f32; MAX_C_OUT],
     t: Tile,
@@ -157,6 +157,10 @@ pub(super) fn forward_tile<V: Vector, const C: usize>(
     assert!(
         applies::<V>(g) && planes.len() == C && C == g.c_out && t.y1 <= g.height,
         "narrow conv: in-place tile"
+    );
+    assert!(
+        x_n.len() == g.c_in && x_n.iter().all(|p| p.len() == g.height * g.width),
+        "narrow conv: in-place input planes"
     );
     let b: [f32; C] = std::array::from_fn(|c| bias[c]);
     let vectors = g.width.div_ceil(V::LANES);
@@ -196,7 +200,7 @@ pub(super) fn forward_tile<V: Vector, const C: usize>(
 #[inline(always)]
 fn forward_block<V: Vector, const C: usize, const S: usize>(
     g: &Conv2dGeometry,
-    x_n: &[f32],
+    x_n: &[&[f32]],
     wt: &[f32],
     b: &[f32; C],
     y: usize,
@@ -207,14 +211,14 @@ fn forward_block<V: Vector, const C: usize, const S: usize>(
     // Large inputs: rows `y − 1` and `y` were read for the output rows before and come from
     // the L2; only row `y + 1` comes from memory, and it was prefetched a whole output row
     // ahead (below), not in the loads.
-    let far = prefetch_for(x_n.len());
+    let far = prefetch_for(g.c_in * h * w);
     let masks = ColumnMasks::<V>::new::<S>(w, v0, false);
     let zero = V::splat(0.0);
     // `a0_before[c]`: `a_0` of vector `v0 − 1`; `a2_after[c]`: `a_2` of vector `v0 + S`.
     let (mut a0_before, mut a2_after) = ([zero; C], [zero; C]);
     let (mut a0, mut a1, mut a2) = ([[zero; S]; C], [[zero; S]; C], [[zero; S]; C]);
     assert!(
-        x_n.len() == g.c_in * h * w && wt.len() == g.c_in * 9 * C && y < h,
+        x_n.len() == g.c_in && wt.len() == g.c_in * 9 * C && y < h,
         "narrow conv: in-place block"
     );
     // The offsets of the input rows `y − 1..=y + 1` in a plane (`None` outside the image): the
@@ -225,13 +229,13 @@ fn forward_block<V: Vector, const C: usize, const S: usize>(
             .filter(|&iy| iy < h)
             .map(|iy| iy * w)
     });
-    for ci in 0..g.c_in {
+    for (ci, &plane) in x_n.iter().enumerate() {
+        // Each plane is `H·W` floats (asserted once a tile, in `forward_tile`).
+        let plane = &plane[..h * w];
         // Input row `y + 2` at this block's columns, the one row output row `y + 1` reads
         // first from memory. (`wrapping_add`: a prefetch never faults.)
         if far && y + 2 < h {
-            let p = x_n
-                .as_ptr()
-                .wrapping_add(ci * h * w + (y + 2) * w + v0 * V::LANES);
+            let p = plane.as_ptr().wrapping_add((y + 2) * w + v0 * V::LANES);
             for s in 0..S {
                 V::prefetch(p.wrapping_add(s * V::LANES));
             }
@@ -243,10 +247,10 @@ fn forward_block<V: Vector, const C: usize, const S: usize>(
             let wk: [[V; C]; 3] = std::array::from_fn(|kx| {
                 std::array::from_fn(|c| V::splat(wt[((ci * 3 + ky) * 3 + kx) * C + c]))
             });
-            // SAFETY: input row `row / w < h` of channel `ci < C_in`, `w` floats inside `x_n`
-            // (the assert above).
+            // SAFETY: input row `row / w < h` of channel `ci`, `w` floats inside `plane` (`H·W`
+            // floats).
             let (xv, before, after) =
-                unsafe { strip_at::<V, S>(x_n.as_ptr().add(ci * h * w + row), v0, &masks) };
+                unsafe { strip_at::<V, S>(plane.as_ptr().add(row), v0, &masks) };
             // Index loops, fully unrolled: the sums stay in registers.
             for c in 0..C {
                 a0_before[c] = V::mul_add(wk[0][c], before, a0_before[c]);
