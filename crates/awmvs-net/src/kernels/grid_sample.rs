@@ -46,7 +46,9 @@ struct Taps {
     inside: [bool; 4],
 }
 
-/// The taps at normalised `(gx, gy)`.
+/// The taps at normalised `(gx, gy)`. Inlined into [`row_taps`], so that it is compiled for
+/// the CPU's vector extensions there (`floor` one instruction, not a call into libm).
+#[inline(always)]
 fn taps(g: &GridSampleGeometry, gx: f32, gy: f32) -> Taps {
     let x = (gx + 1.0) * 0.5 * (g.w_in as f32 - 1.0);
     let y = (gy + 1.0) * 0.5 * (g.h_in as f32 - 1.0);
@@ -90,12 +92,19 @@ fn check(g: &GridSampleGeometry, src: &[f32], grid: &[f32]) {
     );
 }
 
-/// The taps of output row `y` of batch item `n`.
-fn row_taps(g: &GridSampleGeometry, grid: &[f32], n: usize, y: usize) -> Vec<Taps> {
-    let base = (n * g.h_out + y) * g.w_out * 2;
-    (0..g.w_out)
-        .map(|x| taps(g, grid[base + 2 * x], grid[base + 2 * x + 1]))
-        .collect()
+simd_fn! {
+    /// The taps of output row `y` of batch item `n`. The same operations in the same order on
+    /// every path (no fused multiply-adds: Rust does not contract them), so the same bits.
+    fn row_taps(g: &GridSampleGeometry, grid: &[f32], n: usize, y: usize) -> Vec<Taps> {
+        let row = &grid[(n * g.h_out + y) * g.w_out * 2..][..g.w_out * 2];
+        // A plain loop, not an iterator's closure: `taps` is then inlined here, in the code
+        // compiled for the vector extensions.
+        let mut out = Vec::with_capacity(g.w_out);
+        for xy in row.chunks_exact(2) {
+            out.push(taps(g, xy[0], xy[1]));
+        }
+        out
+    }
 }
 
 /// Channels per job of [`src_grad`]: one AVX-512 vector of f32.
