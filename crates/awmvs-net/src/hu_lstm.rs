@@ -70,7 +70,10 @@ impl HuLstm {
 
     /// Cell `k` on the input `cat(xs, 1)`.
     fn cell(&self, k: usize, xs: Vec<Tensor<4>>, state: &mut HuLstmState) -> Tensor<4> {
-        let (h, c) = (state.h[k].clone(), state.c[k].clone());
+        // `c` moved out of the state (`h` left in its place until `c'` comes), so that at
+        // inference the step can write `c'` over it where no one else holds it.
+        let h = state.h[k].clone();
+        let c = std::mem::replace(&mut state.c[k], h.clone());
         let (h, c) = self.cell_list[k].forward_parts(xs, h, c);
         state.h[k] = h.clone();
         state.c[k] = c;

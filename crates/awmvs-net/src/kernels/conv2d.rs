@@ -320,6 +320,114 @@ impl SharedMut {
     }
 }
 
+/// [`forward_direct`] with its `4C` output channels taken as the four phases of a stride-2
+/// transposed convolution and written to their places: output channel `q·C + c` (phase
+/// `q = 2a + b`) at pixel `(y, x)` goes to channel `c`, pixel `(2y + a, 2x + b)`. Each tile's
+/// GEMM (the same as [`forward_direct`]'s, so the same sums bit for bit) writes into the
+/// thread's buffer, which is interleaved into the output while it is in the cache: the phases
+/// are never written out whole and copied afterwards (at 1600x1200 the HU-LSTM's last
+/// upsampling makes 123 MB of them a slice, and the interleaving copied as much again).
+///
+/// # Shapes
+/// `x [N, C_in, H, W]`, `weight [4C, C_in, kh, kw]`, `bias [4C]` → `[N, C, 2·H_out, 2·W_out]`
+///
+/// # Panics
+/// As [`forward_direct`], and when `C_out` is not a multiple of 4.
+pub fn forward_direct_phases(
+    g: &Conv2dGeometry,
+    x: &[f32],
+    weight: &[f32],
+    bias: Option<&[f32]>,
+) -> Vec<f32> {
+    assert!(g.supported(), "conv2d kernel: unsupported geometry {g:?}");
+    assert_eq!(
+        g.c_out % 4,
+        0,
+        "conv2d phases: C_out = {} is not 4·C",
+        g.c_out
+    );
+    let (h_out, w_out) = g.out_hw();
+    let (c, k) = (g.c_out / 4, g.k());
+    // Pixels of one output plane, and its row length.
+    let (plane, row) = (4 * h_out * w_out, 2 * w_out);
+    assert_eq!(x.len(), g.batch * g.c_in * g.height * g.width, "conv2d: x");
+    assert_eq!(weight.len(), g.c_out * k, "conv2d: weight");
+    if let Some(b) = bias {
+        assert_eq!(b.len(), g.c_out, "conv2d: bias");
+    }
+    let len = g.batch * c * plane;
+    // Not zeroed: every tile writes every pixel of its rows in every channel.
+    let mut out: Vec<f32> = Vec::with_capacity(len);
+    let dst = SharedMut(out.as_mut_ptr());
+    tiles(g, TILE_PX).into_par_iter().for_each(|t| {
+        let pt = (t.y1 - t.y0) * w_out;
+        PHASES.with(|buf| {
+            let mut y4 = buf.borrow_mut();
+            y4.clear();
+            y4.resize(g.c_out * pt, 0.0);
+            if let Some(b) = bias {
+                for (co, p) in y4.chunks_exact_mut(pt).enumerate() {
+                    p.fill(b[co]);
+                }
+            }
+            with_cols(g, x, t, |lhs, lhs_cs, lhs_rs| {
+                // SAFETY: dst(p, co) = y4[co·P_t + p] for p < P_t, co < C_out lies inside the
+                // buffer (resized above); lhs and rhs as in `forward_direct`.
+                unsafe {
+                    gemm::gemm(
+                        pt,
+                        g.c_out,
+                        k,
+                        y4.as_mut_ptr(),
+                        pt as isize,
+                        1,
+                        true,
+                        lhs,
+                        lhs_cs,
+                        lhs_rs,
+                        weight.as_ptr(),
+                        k as isize,
+                        1,
+                        1.0,
+                        1.0,
+                        false,
+                        false,
+                        false,
+                        Parallelism::None,
+                    );
+                }
+            });
+            for ch in 0..c {
+                for r in 0..t.y1 - t.y0 {
+                    for a in 0..2 {
+                        let phase =
+                            |b: usize| &y4[((2 * a + b) * c + ch) * pt + r * w_out..][..w_out];
+                        let (even, odd) = (phase(0), phase(1));
+                        let at = (t.n * c + ch) * plane + (2 * (t.y0 + r) + a) * row;
+                        // SAFETY: row 2·(y0 + r) + a of output plane (n, ch), `2·W_out` floats
+                        // inside `out`, belongs to this tile alone (its rows y0..y1).
+                        let dst_row =
+                            unsafe { std::slice::from_raw_parts_mut(dst.ptr().add(at), row) };
+                        for ((pair, &e), &o) in dst_row.chunks_exact_mut(2).zip(even).zip(odd) {
+                            pair[0] = e;
+                            pair[1] = o;
+                        }
+                    }
+                }
+            }
+        });
+    });
+    // SAFETY: every one of the `len` elements was written above (each tile its rows' pixels in
+    // every channel; the tiles cover the rows).
+    unsafe { out.set_len(len) };
+    out
+}
+
+thread_local! {
+    /// [`forward_direct_phases`]'s tile output, before it is interleaved.
+    static PHASES: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
 /// Runs `f` with the tile's im2col matrix: the input itself for pointwise convolutions
 /// (`(pointer, column stride, row stride)` of `lhs(kk, p)`), the thread's buffer otherwise.
 fn with_cols<R>(
@@ -1003,6 +1111,56 @@ mod tests {
         let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
         for (i, (x, y)) in a.iter().zip(b).enumerate() {
             assert!((x - y).abs() <= 1e-4 * scale, "{what}[{i}]: {x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn phases_written_in_place_are_the_interleaved_direct_output_bit_for_bit() {
+        // The deconv's 2x2 over its padded input (16 → 4·16), a pointwise layer (its input is
+        // its own im2col matrix) and a padded 3x3; batch 2, odd sizes; biases per phase.
+        for (i, &(c_in, c, k, p, h, w)) in [
+            (16, 16, 2, 0, 8, 20),
+            (3, 2, 1, 0, 5, 6),
+            (5, 1, 3, 1, 7, 9),
+        ]
+        .iter()
+        .enumerate()
+        {
+            let g = Conv2dGeometry {
+                batch: 2,
+                c_in,
+                c_out: 4 * c,
+                height: h,
+                width: w,
+                kh: k,
+                kw: k,
+                dilation: [1, 1],
+                padding: [p, p],
+            };
+            let x = values(g.batch * c_in * h * w, 30 + i as u32);
+            let wt = values(g.c_out * g.k(), 40 + i as u32);
+            let b = values(g.c_out, 50 + i as u32);
+            let ours = forward_direct_phases(&g, &x, &wt, Some(&b));
+            let y4 = forward_direct(&g, &x, &wt, Some(&b));
+            let (ho, wo) = g.out_hw();
+            let mut want = vec![0.0f32; y4.len()];
+            for n in 0..g.batch {
+                for q in 0..4 {
+                    for ch in 0..c {
+                        for y in 0..ho {
+                            for xo in 0..wo {
+                                let from = (((n * 4 + q) * c + ch) * ho + y) * wo + xo;
+                                let (yy, xx) = (2 * y + q / 2, 2 * xo + q % 2);
+                                want[((n * c + ch) * 2 * ho + yy) * 2 * wo + xx] = y4[from];
+                            }
+                        }
+                    }
+                }
+            }
+            assert!(
+                ours == want,
+                "case {i}: against the interleaved direct output"
+            );
         }
     }
 

@@ -23,6 +23,8 @@
 //! `x [N, C_in, H, W]`, `weight [C_in, C_out, 3, 3]` (burn's and PyTorch's transposed layout),
 //! `bias [C_out]` → `[N, C_out, 2H, 2W]`.
 
+use super::extension::AwmvsKernels;
+use burn::backend::Dispatch;
 use burn::nn::conv::ConvTranspose2d;
 use burn::tensor::ops::PadMode;
 use burn::tensor::{DType, Tensor, TensorData};
@@ -104,6 +106,16 @@ fn phases(x: Tensor<4>, weight: Tensor<4>, bias: Tensor<1>) -> Option<Tensor<4>>
         .reshape([4 * c_out, c_in, 2, 2]);
     let bias4 = bias.repeat_dim(0, 4);
     let padded = x.pad([(0, 1), (0, 1)], PadMode::Constant(0.0));
+    if !device.is_autodiff() && weight4.dtype() == DType::F32 {
+        // Inference: the phases written straight to their places (no `y4`, no interleaving).
+        return Some(Tensor::from_dispatch(
+            <Dispatch as AwmvsKernels>::awmvs_conv2d_phases(
+                padded.into_dispatch(),
+                weight4.into_dispatch(),
+                bias4.into_dispatch(),
+            ),
+        ));
+    }
     let y4 = super::conv2d_tensors(padded, weight4, bias4, [1, 1], [0, 0])?;
     Some(
         y4.reshape([n, 2, 2, c_out, h, w])

@@ -95,6 +95,19 @@ pub trait AwmvsKernels: Backend {
         pad_w: usize,
     ) -> FloatTensor<Self>;
 
+    /// [`Self::awmvs_conv2d`] (stride 1, undilated, unpadded) with its `4C` output channels
+    /// the four phases of a stride-2 transposed convolution, interleaved: channel `(2a + b)·C
+    /// + c` at `(y, x)` is channel `c` at `(2y + a, 2x + b)` of the output.
+    ///
+    /// # Shapes
+    /// `x [N, C_in, H, W]`, `weight [4C, C_in, kh, kw]`, `bias [4C]` →
+    /// `[N, C, 2·H_out, 2·W_out]`
+    fn awmvs_conv2d_phases(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+    ) -> FloatTensor<Self>;
+
     /// Bilinear grid sample, zeros outside, `align_corners = true`.
     ///
     /// # Shapes
@@ -326,11 +339,11 @@ fn conv_parts_forward(
 }
 
 /// The ConvLSTM step on the concatenation of `parts` (the input's and `h`): Winograd with the
-/// gate arithmetic block by block where it applies, the convolution and the two gate kernels
-/// otherwise. Returns `(h', c')`.
+/// gate arithmetic block by block where it applies (`c'` written over `c` where no one else
+/// holds it), the convolution and the two gate kernels otherwise. Returns `(h', c')`.
 fn conv_lstm_forward(
     parts: &[&FlexTensor],
-    c: &FlexTensor,
+    mut c: FlexTensor,
     weight: &FlexTensor,
     bias: &FlexTensor,
     padding: [usize; 2],
@@ -342,7 +355,7 @@ fn conv_lstm_forward(
         .map(|(v, p)| (&v[..], dims(p)[1]))
         .collect();
     let g = cat_geometry(parts, &slices, weight, [1, 1], padding);
-    let state = dims(c);
+    let state = dims(&c);
     let fused = winograd::enabled()
         && winograd::applies(&g)
         && g.c_out == 4 * state[1]
@@ -355,7 +368,7 @@ fn conv_lstm_forward(
             ];
     if !fused {
         let gates = conv_cat_forward(parts, weight, bias, [1, 1], padding);
-        let c_next = lstm_cell_state(&gates, c);
+        let c_next = lstm_cell_state(&gates, &c);
         let h_next = lstm_hidden(&gates, &c_next);
         return (h_next, c_next);
     }
@@ -363,7 +376,14 @@ fn conv_lstm_forward(
         panic!("awmvs_conv_lstm: parts do not make the input of {g:?}");
     };
     let (w, b) = (values(weight), values(bias));
-    let (c_next, h_next) = winograd::forward_lstm(&g, x, &w, Some(&b), &values(c));
+    let len = state.iter().product();
+    if c.layout().contiguous_offsets() == Some((0, len))
+        && let Some(buf) = c.try_storage_mut::<f32>()
+    {
+        let h_next = winograd::forward_lstm_in_place(&g, x, &w, Some(&b), &mut buf[..len]);
+        return (tensor(h_next, state), c);
+    }
+    let (c_next, h_next) = winograd::forward_lstm(&g, x, &w, Some(&b), &values(&c));
     (tensor(h_next, state.clone()), tensor(c_next, state))
 }
 
@@ -591,6 +611,14 @@ impl AwmvsKernels for Flex {
         conv_parts_forward(&[&a, &b, &c], true, &weight, &bias, dilation, padding)
     }
 
+    fn awmvs_conv2d_phases(x: FlexTensor, weight: FlexTensor, bias: FlexTensor) -> FlexTensor {
+        let g = conv_geometry(&x, &weight, [1, 1], [0, 0]);
+        let out =
+            conv::forward_direct_phases(&g, &values(&x), &values(&weight), Some(&values(&bias)));
+        let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
+        tensor(out, vec![g.batch, g.c_out / 4, 2 * h_out, 2 * w_out])
+    }
+
     fn awmvs_grid_sample(src: FlexTensor, grid: FlexTensor) -> FlexTensor {
         grid_forward(&src, &grid)
     }
@@ -604,7 +632,7 @@ impl AwmvsKernels for Flex {
         pad_h: usize,
         pad_w: usize,
     ) -> (FlexTensor, FlexTensor) {
-        conv_lstm_forward(&[&a, &h], &c, &weight, &bias, [pad_h, pad_w])
+        conv_lstm_forward(&[&a, &h], c, &weight, &bias, [pad_h, pad_w])
     }
 
     fn awmvs_conv_lstm3(
@@ -617,7 +645,7 @@ impl AwmvsKernels for Flex {
         pad_h: usize,
         pad_w: usize,
     ) -> (FlexTensor, FlexTensor) {
-        conv_lstm_forward(&[&a, &b, &h], &c, &weight, &bias, [pad_h, pad_w])
+        conv_lstm_forward(&[&a, &b, &h], c, &weight, &bias, [pad_h, pad_w])
     }
 
     fn awmvs_channels_last(src: FlexTensor) -> FlexTensor {
@@ -1062,6 +1090,23 @@ impl<C: CheckpointStrategy> AwmvsKernels for Autodiff<Flex, C> {
     ) -> FloatTensor<Self> {
         let x = <Self as FloatTensorOps<Self>>::float_cat(vec![a, b, c], 1);
         Self::awmvs_conv2d(x, weight, bias, dilation_h, dilation_w, pad_h, pad_w)
+    }
+
+    /// Under autodiff: [`Self::awmvs_conv2d`] and the interleaving as reshapes and a permute,
+    /// the ops training always ran.
+    fn awmvs_conv2d_phases(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        let y4 = Self::awmvs_conv2d(x, weight, bias, 1, 1, 0, 0);
+        let [n, c4, h, w] = <[usize; 4]>::try_from(dims(y4.primitive()))
+            .unwrap_or_else(|d| panic!("awmvs_conv2d_phases: an output of shape {d:?}, not 4-d"));
+        let c = c4 / 4;
+        let ops = |t, shape: Shape| <Self as FloatTensorOps<Self>>::float_reshape(t, shape);
+        let y6 = ops(y4, Shape::new([n, 2, 2, c, h, w]));
+        let y6 = <Self as FloatTensorOps<Self>>::float_permute(y6, &[0, 3, 4, 1, 5, 2]);
+        ops(y6, Shape::new([n, c, 2 * h, 2 * w]))
     }
 
     /// Under autodiff: the stack and [`Self::awmvs_conv2d`], the ops training always ran.

@@ -87,6 +87,15 @@ simd_fn! {
 }
 
 simd_fn! {
+    /// [`cell_state_plane`] with `c'` written over `c`: the same operations, the same bits.
+    pub(super) fn cell_state_plane_in_place(c: &mut [f32], gi: &[f32], gf: &[f32], gg: &[f32]) {
+        for (((cv, &i), &f), &gv) in c.iter_mut().zip(gi).zip(gf).zip(gg) {
+            *cv = sigmoid(f) * *cv + sigmoid(i) * tanh(gv);
+        }
+    }
+}
+
+simd_fn! {
     /// One plane of [`hidden`] (or any run of its pixels).
     pub(super) fn hidden_plane(dst: &mut [f32], go: &[f32], cp: &[f32]) {
         for ((d, &o), &cv) in dst.iter_mut().zip(go).zip(cp) {

@@ -219,28 +219,25 @@ fn conv2d_cat_ours(conv: &Conv2d, parts: &[Tensor<4>]) -> Option<Tensor<4>> {
 /// # Shapes
 /// part `p`: `[N, C_p, H, W]`, `c [N, C, H_out, W_out]` → `(h', c')`, both `[N, C, H_out, W_out]`
 pub fn conv_lstm_cat(conv: &Conv2d, parts: Vec<Tensor<4>>, c: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
-    if let Some(out) = conv_lstm_cat_ours(conv, &parts, &c) {
-        return out;
+    match conv_lstm_cat_ours(conv, &parts, c) {
+        Ok(out) => out,
+        Err(c) => lstm_update(conv2d_cat(conv, parts), *c),
     }
-    lstm_update(conv2d_cat(conv, parts), c)
 }
 
 /// [`conv_lstm_cat`] through the extension op, where it applies.
 fn conv_lstm_cat_ours(
     conv: &Conv2d,
     parts: &[Tensor<4>],
-    c: &Tensor<4>,
-) -> Option<(Tensor<4>, Tensor<4>)> {
-    let g = cat_geometry(conv, parts)?;
-    let state = [g.batch, g.c_out / 4, g.h_out()?, g.w_out()?];
-    let fits = g.c_out % 4 == 0 && c.dims() == state && c.dtype() == DType::F32;
-    if !fits || g.dilation != [1, 1] {
-        return None;
-    }
+    c: Tensor<4>,
+) -> Result<(Tensor<4>, Tensor<4>), Box<Tensor<4>>> {
+    let Some((bias, [ph, pw])) = conv_lstm_applies(conv, parts, &c) else {
+        return Err(Box::new(c));
+    };
     let weight = conv.weight.val().into_dispatch();
-    let bias = conv.bias.as_ref()?.val().into_dispatch();
-    let [ph, pw] = g.padding;
-    let c = c.clone().into_dispatch();
+    let bias = bias.val().into_dispatch();
+    // Moved, not cloned: where no one else holds `c`, the kernel writes `c'` over it.
+    let c = c.into_dispatch();
     let (h, c) = match parts {
         [a, h] => <Dispatch as AwmvsKernels>::awmvs_conv_lstm2(
             a.clone().into_dispatch(),
@@ -261,9 +258,27 @@ fn conv_lstm_cat_ours(
             ph,
             pw,
         ),
-        _ => return None,
+        _ => unreachable!("conv_lstm_applies: two or three parts"),
     };
-    Some((Tensor::from_dispatch(h), Tensor::from_dispatch(c)))
+    Ok((Tensor::from_dispatch(h), Tensor::from_dispatch(c)))
+}
+
+/// The layer's bias and padding where [`conv_lstm_cat_ours`] runs the step: our kernels take
+/// the concatenation ([`cat_geometry`]), undilated, with `4C` gates for an f32 state `c` of the
+/// output's size.
+fn conv_lstm_applies<'a>(
+    conv: &'a Conv2d,
+    parts: &[Tensor<4>],
+    c: &Tensor<4>,
+) -> Option<(&'a burn::module::Param<Tensor<1>>, [usize; 2])> {
+    let g = cat_geometry(conv, parts)?;
+    let state = [g.batch, g.c_out / 4, g.h_out()?, g.w_out()?];
+    let fits = g.c_out % 4 == 0 && c.dims() == state && c.dtype() == DType::F32;
+    let bias = conv
+        .bias
+        .as_ref()
+        .filter(|_| fits && g.dilation == [1, 1])?;
+    Some((bias, g.padding))
 }
 
 /// A stride-1, ungrouped conv2d with bias and symmetric zero padding through our kernel, when
@@ -923,10 +938,26 @@ mod tests {
                 .map(|(p, &c)| tensor([2, c, 9, 13], 80 + 10 * i as u32 + p as u32, &dev))
                 .collect();
             let c = tensor([2, state, 9, 13], 99, &dev);
-            let (h, c_next) = conv_lstm_cat_ours(&conv, &parts, &c).expect("our kernel applies");
-            let (h_want, c_want) = lstm_update(conv2d(&conv, Tensor::cat(parts, 1)), c);
-            assert!(vec_of(c_next) == vec_of(c_want), "case {i}: c'");
-            assert!(vec_of(h) == vec_of(h_want), "case {i}: h'");
+            let original = vec_of(c.clone());
+            let (h_want, c_want) =
+                lstm_update(conv2d(&conv, Tensor::cat(parts.clone(), 1)), c.clone());
+            let (c_want, h_want) = (vec_of(c_want), vec_of(h_want));
+            // Shared: `c'` a fresh tensor, the held `c` unchanged.
+            let Ok((h, c_next)) = conv_lstm_cat_ours(&conv, &parts, c.clone()) else {
+                panic!("case {i}: our kernel applies");
+            };
+            assert!(
+                vec_of(c.clone()) == original,
+                "case {i}: a shared c was written"
+            );
+            assert!(vec_of(c_next) == c_want, "case {i}: c'");
+            assert!(vec_of(h) == h_want, "case {i}: h'");
+            // Held by no one else: `c'` written over `c`, the same values.
+            let Ok((h, c_next)) = conv_lstm_cat_ours(&conv, &parts, c) else {
+                panic!("case {i}: our kernel applies");
+            };
+            assert!(vec_of(c_next) == c_want, "case {i}: c' in place");
+            assert!(vec_of(h) == h_want, "case {i}: h' with c' in place");
         }
     }
 

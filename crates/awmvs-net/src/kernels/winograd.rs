@@ -345,6 +345,38 @@ pub fn forward_lstm(
     bias: Option<&[f32]>,
     c: &[f32],
 ) -> (Vec<f32>, Vec<f32>) {
+    let len = lstm_state_len(g);
+    assert_eq!(c.len(), len, "winograd lstm: c");
+    // Not zeroed: every pixel of every state plane is written once, by the block holding it.
+    let mut c_next = Vec::<f32>::with_capacity(len);
+    let h_next = run_lstm(g, x, weight, bias, Some(c), SharedMut(c_next.as_mut_ptr()));
+    // SAFETY: every one of the `len` elements was written by `run_lstm`.
+    unsafe { c_next.set_len(len) };
+    (c_next, h_next)
+}
+
+/// [`forward_lstm`] with `c'` written over `c` (each pixel's `c` is read only by the block that
+/// writes its `c'`, just before): no fresh state block a step. The same values, bit for bit.
+/// Returns `h'`.
+///
+/// # Shapes
+/// As [`forward_lstm`]; `c [N, C, H_out, W_out]` becomes `c'`.
+///
+/// # Panics
+/// As [`forward_lstm`].
+pub fn forward_lstm_in_place(
+    g: &Conv2dGeometry,
+    x: ChannelParts<'_>,
+    weight: &[f32],
+    bias: Option<&[f32]>,
+    c: &mut [f32],
+) -> Vec<f32> {
+    assert_eq!(c.len(), lstm_state_len(g), "winograd lstm: c");
+    run_lstm(g, x, weight, bias, None, SharedMut(c.as_mut_ptr()))
+}
+
+/// The length of a ConvLSTM state of `g`'s gates (`C_out = 4C`).
+fn lstm_state_len(g: &Conv2dGeometry) -> usize {
     assert!(applies(g), "winograd kernel: unsupported geometry {g:?}");
     assert_eq!(
         g.c_out % 4,
@@ -353,25 +385,31 @@ pub fn forward_lstm(
         g.c_out
     );
     let (h_out, w_out) = (g.h_out().unwrap_or(0), g.w_out().unwrap_or(0));
-    let len = g.batch * (g.c_out / 4) * h_out * w_out;
-    assert_eq!(c.len(), len, "winograd lstm: c");
-    // Not zeroed: every pixel of every state plane is written once, by the block holding it.
-    let (mut c_next, mut h_next) = (
-        Vec::<f32>::with_capacity(len),
-        Vec::<f32>::with_capacity(len),
-    );
+    g.batch * (g.c_out / 4) * h_out * w_out
+}
+
+/// The blocks of a ConvLSTM step: `c'` from `c_prev` (or, with `None`, from what `c_next`
+/// holds, in place) into `c_next`, and `h'`, returned. `c_next` must point at
+/// [`lstm_state_len`] floats that no one else reads or writes meanwhile.
+fn run_lstm(
+    g: &Conv2dGeometry,
+    x: ChannelParts<'_>,
+    weight: &[f32],
+    bias: Option<&[f32]>,
+    c_prev: Option<&[f32]>,
+    c_next: SharedMut,
+) -> Vec<f32> {
+    let len = lstm_state_len(g);
+    let mut h_next = Vec::<f32>::with_capacity(len);
     let out = BlockOut::Lstm {
-        c_prev: c,
-        c_next: SharedMut(c_next.as_mut_ptr()),
+        c_prev,
+        c_next,
         h_next: SharedMut(h_next.as_mut_ptr()),
     };
     run(g, x, weight, bias, out);
-    // SAFETY: every one of the `len` elements of both was written above.
-    unsafe {
-        c_next.set_len(len);
-        h_next.set_len(len);
-    }
-    (c_next, h_next)
+    // SAFETY: every one of the `len` elements was written above (each pixel by its block).
+    unsafe { h_next.set_len(len) };
+    h_next
 }
 
 /// Where the blocks' outputs go.
@@ -379,10 +417,10 @@ pub fn forward_lstm(
 enum BlockOut<'a> {
     /// The NCHW output `[N, C_out, H_out, W_out]`.
     Store(SharedMut),
-    /// The thread's gate buffer, then the ConvLSTM update from `c_prev` into `c_next` and
-    /// `h_next` (all `[N, C_out / 4, H_out, W_out]`).
+    /// The thread's gate buffer, then the ConvLSTM update from `c_prev` (or, `None`, from
+    /// `c_next` itself, in place) into `c_next` and `h_next` (all `[N, C_out / 4, H_out, W_out]`).
     Lstm {
-        c_prev: &'a [f32],
+        c_prev: Option<&'a [f32]>,
         c_next: SharedMut,
         h_next: SharedMut,
     },
@@ -536,16 +574,22 @@ fn run_block(
                 };
                 for r in 0..rows {
                     let at = ((b.n * state + k) * h_out + 2 * b.ty0 + r) * w_out + 2 * b.tx0;
-                    let cp = &c_prev[at..at + width];
                     // SAFETY: row 2·ty0 + r, columns 2·tx0 .. + width of state plane (n, k)
-                    // lie inside `c_next` and `h_next` and are this block's alone.
+                    // lie inside `c_next` and `h_next` and are this block's alone (with
+                    // `c_prev` `None`, no one else reads `c_next` meanwhile).
                     let (cn, hn) = unsafe {
                         (
                             std::slice::from_raw_parts_mut(c_next.ptr().add(at), width),
                             std::slice::from_raw_parts_mut(h_next.ptr().add(at), width),
                         )
                     };
-                    lstm_gates::cell_state_plane(cn, gate(0, r), gate(1, r), gate(3, r), cp);
+                    let (gi, gf, gg) = (gate(0, r), gate(1, r), gate(3, r));
+                    match c_prev {
+                        Some(c_prev) => {
+                            lstm_gates::cell_state_plane(cn, gi, gf, gg, &c_prev[at..at + width])
+                        }
+                        None => lstm_gates::cell_state_plane_in_place(cn, gi, gf, gg),
+                    }
                     lstm_gates::hidden_plane(hn, gate(2, r), cn);
                 }
             }
