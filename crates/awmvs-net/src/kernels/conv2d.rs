@@ -320,6 +320,51 @@ impl SharedMut {
     }
 }
 
+/// One tile's GEMM of the direct convolution: `dst(p, co) += Σ_kk lhs(p, kk) · w(kk, co)` for
+/// the tile's `pt` pixels `p` and every output channel `co`, with `dst(p, co) = dst[co·dst_cs
+/// + p]`, `lhs(p, kk) = lhs.0[kk·lhs.1 + p·lhs.2]` (as [`with_cols`] gives it) and
+/// `w(kk, co) = weight[co·K + kk]`.
+///
+/// # Safety
+/// `dst(p, co)` must be writable and `lhs(p, kk)` readable for `p < pt`, `co < C_out`,
+/// `kk < K`, and no one else may touch those `dst` elements meanwhile.
+unsafe fn tile_gemm(
+    g: &Conv2dGeometry,
+    pt: usize,
+    dst: *mut f32,
+    dst_cs: usize,
+    lhs: (*const f32, isize, isize),
+    weight: &[f32],
+) {
+    let k = g.k();
+    assert_eq!(weight.len(), g.c_out * k, "conv2d: weight");
+    // SAFETY: the caller's promises for dst and lhs; rhs(kk, co) = weight[co·K + kk] lies
+    // inside `weight` (asserted above).
+    unsafe {
+        gemm::gemm(
+            pt,
+            g.c_out,
+            k,
+            dst,
+            dst_cs as isize,
+            1,
+            true,
+            lhs.0,
+            lhs.1,
+            lhs.2,
+            weight.as_ptr(),
+            k as isize,
+            1,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            Parallelism::None,
+        );
+    }
+}
+
 /// [`forward_direct`] with its `4C` output channels taken as the four phases of a stride-2
 /// transposed convolution and written to their places: output channel `q·C + c` (phase
 /// `q = 2a + b`) at pixel `(y, x)` goes to channel `c`, pixel `(2y + a, 2x + b)`. Each tile's
@@ -372,30 +417,8 @@ pub fn forward_direct_phases(
             }
             with_cols(g, x, t, |lhs, lhs_cs, lhs_rs| {
                 // SAFETY: dst(p, co) = y4[co·P_t + p] for p < P_t, co < C_out lies inside the
-                // buffer (resized above); lhs and rhs as in `forward_direct`.
-                unsafe {
-                    gemm::gemm(
-                        pt,
-                        g.c_out,
-                        k,
-                        y4.as_mut_ptr(),
-                        pt as isize,
-                        1,
-                        true,
-                        lhs,
-                        lhs_cs,
-                        lhs_rs,
-                        weight.as_ptr(),
-                        k as isize,
-                        1,
-                        1.0,
-                        1.0,
-                        false,
-                        false,
-                        false,
-                        Parallelism::None,
-                    );
-                }
+                // buffer (resized above); lhs is the tile's im2col matrix (`with_cols`).
+                unsafe { tile_gemm(g, pt, y4.as_mut_ptr(), pt, (lhs, lhs_cs, lhs_rs), weight) };
             });
             for ch in 0..c {
                 for r in 0..t.y1 - t.y0 {
@@ -537,30 +560,10 @@ pub fn forward_direct(
         with_cols(g, x, t, |lhs, lhs_cs, lhs_rs| {
             // SAFETY: dst(p, co) = out[(n·C_out + co)·HW_out + y0·W_out + p] for p < P_t lies
             // inside `out` and belongs to this tile alone (rows y0..y1 of image n); lhs(p, kk)
-            // stays inside the tile's columns (or the input, pointwise), rhs(kk, co) =
-            // weight[co·K + kk] inside `weight`.
+            // stays inside the tile's columns (or the input, pointwise).
             unsafe {
-                gemm::gemm(
-                    pt,
-                    g.c_out,
-                    k,
-                    dst.ptr().add(t.n * g.c_out * hw_out + t.y0 * w_out),
-                    hw_out as isize,
-                    1,
-                    true,
-                    lhs,
-                    lhs_cs,
-                    lhs_rs,
-                    weight.as_ptr(),
-                    k as isize,
-                    1,
-                    1.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    Parallelism::None,
-                );
+                let dst = dst.ptr().add(t.n * g.c_out * hw_out + t.y0 * w_out);
+                tile_gemm(g, pt, dst, hw_out, (lhs, lhs_cs, lhs_rs), weight);
             }
         });
     });
