@@ -408,12 +408,10 @@ pub fn forward_direct_phases(
         let pt = (t.y1 - t.y0) * w_out;
         PHASES.with(|buf| {
             let mut y4 = buf.borrow_mut();
-            y4.clear();
             y4.resize(g.c_out * pt, 0.0);
-            if let Some(b) = bias {
-                for (co, p) in y4.chunks_exact_mut(pt).enumerate() {
-                    p.fill(b[co]);
-                }
+            // The GEMM adds to what is there: each channel's bias (or zero) first.
+            for (co, p) in y4[..g.c_out * pt].chunks_exact_mut(pt).enumerate() {
+                p.fill(bias.map_or(0.0, |b| b[co]));
             }
             with_cols(g, x, t, |lhs, lhs_cs, lhs_rs| {
                 // SAFETY: dst(p, co) = y4[co·P_t + p] for p < P_t, co < C_out lies inside the

@@ -219,21 +219,21 @@ fn conv2d_cat_ours(conv: &Conv2d, parts: &[Tensor<4>]) -> Option<Tensor<4>> {
 /// # Shapes
 /// part `p`: `[N, C_p, H, W]`, `c [N, C, H_out, W_out]` → `(h', c')`, both `[N, C, H_out, W_out]`
 pub fn conv_lstm_cat(conv: &Conv2d, parts: Vec<Tensor<4>>, c: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
-    match conv_lstm_cat_ours(conv, &parts, c) {
-        Ok(out) => out,
-        Err(c) => lstm_update(conv2d_cat(conv, parts), *c),
+    match conv_lstm_applies(conv, &parts, &c) {
+        Some((bias, padding)) => conv_lstm_cat_ours(conv, &parts, c, bias, padding),
+        None => lstm_update(conv2d_cat(conv, parts), c),
     }
 }
 
-/// [`conv_lstm_cat`] through the extension op, where it applies.
+/// [`conv_lstm_cat`] through the extension op, with the layer's `bias` and `[ph, pw]` padding
+/// that [`conv_lstm_applies`] found.
 fn conv_lstm_cat_ours(
     conv: &Conv2d,
     parts: &[Tensor<4>],
     c: Tensor<4>,
-) -> Result<(Tensor<4>, Tensor<4>), Box<Tensor<4>>> {
-    let Some((bias, [ph, pw])) = conv_lstm_applies(conv, parts, &c) else {
-        return Err(Box::new(c));
-    };
+    bias: &burn::module::Param<Tensor<1>>,
+    [ph, pw]: [usize; 2],
+) -> (Tensor<4>, Tensor<4>) {
     let weight = conv.weight.val().into_dispatch();
     let bias = bias.val().into_dispatch();
     // Moved, not cloned: where no one else holds `c`, the kernel writes `c'` over it.
@@ -260,7 +260,7 @@ fn conv_lstm_cat_ours(
         ),
         _ => unreachable!("conv_lstm_applies: two or three parts"),
     };
-    Ok((Tensor::from_dispatch(h), Tensor::from_dispatch(c)))
+    (Tensor::from_dispatch(h), Tensor::from_dispatch(c))
 }
 
 /// The layer's bias and padding where [`conv_lstm_cat_ours`] runs the step: our kernels take
@@ -942,10 +942,11 @@ mod tests {
             let (h_want, c_want) =
                 lstm_update(conv2d(&conv, Tensor::cat(parts.clone(), 1)), c.clone());
             let (c_want, h_want) = (vec_of(c_want), vec_of(h_want));
-            // Shared: `c'` a fresh tensor, the held `c` unchanged.
-            let Ok((h, c_next)) = conv_lstm_cat_ours(&conv, &parts, c.clone()) else {
+            let Some((bias, padding)) = conv_lstm_applies(&conv, &parts, &c) else {
                 panic!("case {i}: our kernel applies");
             };
+            // Shared: `c'` a fresh tensor, the held `c` unchanged.
+            let (h, c_next) = conv_lstm_cat_ours(&conv, &parts, c.clone(), bias, padding);
             assert!(
                 vec_of(c.clone()) == original,
                 "case {i}: a shared c was written"
@@ -953,9 +954,7 @@ mod tests {
             assert!(vec_of(c_next) == c_want, "case {i}: c'");
             assert!(vec_of(h) == h_want, "case {i}: h'");
             // Held by no one else: `c'` written over `c`, the same values.
-            let Ok((h, c_next)) = conv_lstm_cat_ours(&conv, &parts, c) else {
-                panic!("case {i}: our kernel applies");
-            };
+            let (h, c_next) = conv_lstm_cat_ours(&conv, &parts, c, bias, padding);
             assert!(vec_of(c_next) == c_want, "case {i}: c' in place");
             assert!(vec_of(h) == h_want, "case {i}: h' with c' in place");
         }

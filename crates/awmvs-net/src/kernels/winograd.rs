@@ -784,11 +784,14 @@ mod tests {
                 pixels: h_out * w_out,
             };
             let c_want = lstm_gates::cell_state(&gg, &gates, &c);
+            let h_want = lstm_gates::hidden(&gg, &gates, &c_want);
             assert!(c_next == c_want, "case {i}: c'");
-            assert!(
-                h_next == lstm_gates::hidden(&gg, &gates, &c_want),
-                "case {i}: h'"
-            );
+            assert!(h_next == h_want, "case {i}: h'");
+            // `c'` written over `c`: the same bits.
+            let mut c_in_place = c.clone();
+            let h_in_place = forward_lstm_in_place(&g, parts, &wt, Some(&b), &mut c_in_place);
+            assert!(c_in_place == c_want, "case {i}: c' in place");
+            assert!(h_in_place == h_want, "case {i}: h' with c' in place");
         }
     }
 
